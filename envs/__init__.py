@@ -1,0 +1,1 @@
+"""Environments: the Car port, the simulator, tracks, and gymnasium envs."""

@@ -1,0 +1,73 @@
+"""The ``Car`` port: the one interface that controllers, environments and runners talk to.
+
+Implemented by the simulated car (``envs.sim.SimCar``: advancing time integrates physics) and by
+the ROS 2 car (advancing time waits for the wall or ROS clock). Everything above this port runs
+unchanged on both.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class CarState:
+    """Estimated state as a state estimator publishes it: pose in the map frame, velocities in the car frame."""
+
+    t: float
+    x: float
+    y: float
+    yaw: float
+    v_x: float
+    v_y: float
+    yaw_rate: float
+
+    def is_finite(self) -> bool:
+        return bool(np.all(np.isfinite([self.x, self.y, self.yaw, self.v_x, self.v_y, self.yaw_rate])))
+
+
+@dataclass(frozen=True)
+class Scan:
+    """A planar LiDAR scan: ranges at angle_min + i * angle_increment in the car frame."""
+
+    t: float
+    ranges: np.ndarray
+    angle_min: float
+    angle_increment: float
+
+
+class Car(ABC):
+    """What a controller or environment may do with a car."""
+
+    #: Rear-axle-centre offset behind the pose reference point along the car's x axis [m].
+    rear_axle_offset: float = 0.0
+
+    @abstractmethod
+    def now(self) -> float:
+        """Current time of the car's clock [s]."""
+
+    @abstractmethod
+    def state(self) -> CarState:
+        """Latest state estimate with its timestamp."""
+
+    @abstractmethod
+    def scan(self) -> Scan | None:
+        """Latest LiDAR scan, or None if the car has none yet."""
+
+    @abstractmethod
+    def send(self, steer: float, speed: float) -> None:
+        """Command a steering angle [rad] and a speed [m/s]; held until the next command."""
+
+    @abstractmethod
+    def advance_to(self, t: float) -> None:
+        """Return once the car's clock has reached ``t`` (simulate up to it, or wait for it)."""
+
+    def stop(self) -> None:
+        """Command a standstill with straight wheels."""
+        self.send(0.0, 0.0)
+
+    def rear_axle(self, st: CarState) -> tuple[float, float]:
+        """Position of the rear-axle centre, used for boundary violations."""
+        return (st.x - self.rear_axle_offset * np.cos(st.yaw), st.y - self.rear_axle_offset * np.sin(st.yaw))

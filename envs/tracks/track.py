@@ -1,0 +1,132 @@
+"""A race track: centreline, boundaries as polygons, raceline with its Frenet frame."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from envs.geometry import point_in_polygon, polyline_self_intersections, segments_intersect
+from envs.tracks.curve import ClosedCurve
+from envs.tracks.io import RacelineData, TrackFileError, read_centerline, read_raceline
+from envs.tracks.raceline import VelocityLimits, generate_raceline
+
+DATA_DIR = Path(__file__).parent / "data"
+BUILTIN_TRACKS = ("c_track", "y_track")
+
+
+@dataclass
+class Raceline:
+    """The reference line: a closed curve plus the planned speed profile along it."""
+
+    curve: ClosedCurve
+    s: np.ndarray
+    vx: np.ndarray
+    ax: np.ndarray
+
+    @property
+    def length(self) -> float:
+        return self.curve.length
+
+    def speed(self, s: np.ndarray | float) -> np.ndarray:
+        return np.interp(np.mod(s, self.length), self.s, self.vx, period=self.length)
+
+    def frenet(self, x: float, y: float, yaw: float, s_hint: float | None = None) -> tuple[float, float, float]:
+        """(s, d, delta_psi) of a pose: progress, lateral offset (left > 0), heading error."""
+        s, d = self.curve.project(x, y, s_hint)
+        return s, d, self.curve.relative_heading(s, yaw)
+
+
+class Track:
+    """Centreline with widths, left/right boundary polygons and a raceline.
+
+    Boundary violation (the paper's definition): the rear-axle centre outside the track polygon,
+    i.e. inside neither or both of the two boundary polygons.
+    """
+
+    def __init__(self, name: str, centerline: np.ndarray, raceline: RacelineData, source: str = "<memory>"):
+        self.name = name
+        self.source = source
+        self.centerline = _check_closed(centerline, source)
+        self.center = ClosedCurve(self.centerline[:, :2], spacing=0.1)
+        s_pts = np.unwrap([self.center.project(x, y)[0] for x, y in self.centerline[:, :2]], period=self.center.length)
+        s_b = np.arange(0.0, self.center.length, 0.1)
+        self.w_right = np.interp(s_b, s_pts - s_pts[0], self.centerline[:, 2], period=self.center.length)
+        self.w_left = np.interp(s_b, s_pts - s_pts[0], self.centerline[:, 3], period=self.center.length)
+        nrm = self.center.normal(s_b)
+        pos = self.center.position(s_b)
+        self.left = pos + self.w_left[:, None] * nrm
+        self.right = pos - self.w_right[:, None] * nrm
+        self._check_boundaries()
+        self.raceline = Raceline(ClosedCurve(raceline.xy, spacing=0.05), raceline.s, raceline.vx, raceline.ax)
+        self.start_pose = self._start_pose()
+
+    @property
+    def length(self) -> float:
+        """Lap length, measured along the raceline."""
+        return self.raceline.length
+
+    def contains(self, x: float, y: float) -> bool:
+        return point_in_polygon(x, y, self.left) != point_in_polygon(x, y, self.right)
+
+    def walls(self, offset: float = 0.0) -> list[np.ndarray]:
+        """Boundary polylines (closed) as LiDAR walls, optionally pushed outward by ``offset``."""
+        if offset == 0.0:
+            return [self.left, self.right]
+        s_b = np.arange(0.0, self.center.length, 0.1)
+        nrm = self.center.normal(s_b)
+        pos = self.center.position(s_b)
+        return [pos + (self.w_left + offset)[:, None] * nrm, pos - (self.w_right + offset)[:, None] * nrm]
+
+    def _start_pose(self) -> tuple[float, float, float]:
+        x, y = self.raceline.curve.position(0.0)
+        return float(x), float(y), float(self.raceline.curve.heading(0.0))
+
+    def _check_boundaries(self) -> None:
+        for side, poly in (("left", self.left), ("right", self.right)):
+            hits = polyline_self_intersections(poly)
+            if hits:
+                i = hits[0][0]
+                raise TrackFileError(
+                    f"{self.source}: the {side} boundary intersects itself near x={poly[i, 0]:.2f}, y={poly[i, 1]:.2f} "
+                    "(track too wide for its curvature, or the centreline crosses itself)"
+                )
+        cross = segments_intersect(self.left, np.roll(self.left, -1, 0), self.right, np.roll(self.right, -1, 0))
+        if cross.any():
+            i = int(np.nonzero(cross)[0][0])
+            raise TrackFileError(f"{self.source}: left and right boundaries cross near x={self.left[i, 0]:.2f}, y={self.left[i, 1]:.2f}")
+
+
+def _check_closed(centerline: np.ndarray, source: str) -> np.ndarray:
+    xy = centerline[:, :2]
+    steps = np.hypot(*np.diff(xy, axis=0).T)
+    if np.any(steps < 1e-9):
+        raise TrackFileError(f"{source}: repeated consecutive centreline points (row {int(np.argmin(steps)) + 1})")
+    gap = float(np.hypot(*(xy[-1] - xy[0])))
+    if gap < 1e-9:
+        return centerline[:-1]
+    if gap > 5.0 * float(np.median(steps)):
+        raise TrackFileError(
+            f"{source}: the track does not close: last point is {gap:.2f} m from the first "
+            f"(median point spacing {np.median(steps):.2f} m); the format expects a closed loop without a repeated last point"
+        )
+    return centerline
+
+
+def load_track(name: str = "c_track", centerline: str | Path | None = None, raceline: str | Path | None = None,
+               limits: VelocityLimits | None = None, margin: float = 0.3) -> Track:
+    """Load a built-in track by name, or a user's centreline (+ optional raceline) CSV files.
+
+    Without a raceline file, a minimum-curvature raceline is generated with ``limits`` (from the tires).
+    """
+    if centerline is None:
+        if name not in BUILTIN_TRACKS:
+            raise TrackFileError(f"unknown built-in track {name!r}; available: {', '.join(BUILTIN_TRACKS)} (or give a centreline file)")
+        centerline = DATA_DIR / name / "centerline.csv"
+    centerline = Path(centerline)
+    table = read_centerline(centerline)
+    if raceline is not None:
+        rl = read_raceline(raceline)
+    else:
+        rl = generate_raceline(_check_closed(table, str(centerline)), limits or VelocityLimits(a_lat_max=6.0), margin=margin)
+    return Track(name, table, rl, source=str(centerline))
