@@ -115,7 +115,7 @@ def _fill(x0, y0, ex, ey, lo, hi, angle_min, angle_max, inc, dirs, out):
     if hi < angle_min or lo > angle_max:
         return
     i0 = max(int(np.ceil((lo - angle_min) / inc)), 0)
-    i1 = min(int(np.floor((hi - angle_min) / inc)), n - 1)
+    i1 = min(int(np.floor((hi - angle_min) / inc)), dirs.shape[0] - 1)
     num = x0 * ey - y0 * ex  # cross(p0, e)
     for i in range(i0, i1 + 1):
         dx = dirs[i, 0]

@@ -19,7 +19,8 @@ from scipy.optimize import lsq_linear
 from envs.tracks.curve import ClosedCurve
 from envs.tracks.io import RacelineData
 
-G = 9.81
+PLANNING_MARGIN = 0.85  # fraction of the grip limit the speed profile plans with
+BOUNDARY_MARGIN = 0.3  # m kept between the raceline and the boundaries (half car width + safety)
 
 
 @dataclass(frozen=True)
@@ -34,7 +35,7 @@ class VelocityLimits:
     a_accel: float = 7.5
     a_brake: float = 8.3
     v_max: float = 10.0
-    margin: float = 0.85
+    margin: float = PLANNING_MARGIN
 
 
 def min_curvature_offsets(center: ClosedCurve, w_right: np.ndarray, w_left: np.ndarray, margin: float,
@@ -96,7 +97,7 @@ def velocity_profile(kappa: np.ndarray, ds: float, lim: VelocityLimits) -> tuple
     return v, ax
 
 
-def generate_raceline(centerline: np.ndarray, lim: VelocityLimits, margin: float = 0.3,
+def generate_raceline(centerline: np.ndarray, lim: VelocityLimits, margin: float = BOUNDARY_MARGIN,
                       spacing: float = 0.1) -> RacelineData:
     """Raceline from a centreline table (x, y, w_right, w_left), starting at the first point."""
     center = ClosedCurve(centerline[:, :2], spacing=max(spacing * 2.0, center_spacing(centerline)))

@@ -9,7 +9,7 @@ import numpy as np
 from envs.geometry import point_in_polygon, polyline_self_intersections, segments_intersect
 from envs.tracks.curve import ClosedCurve
 from envs.tracks.io import RacelineData, TrackFileError, read_centerline, read_raceline
-from envs.tracks.raceline import VelocityLimits, generate_raceline
+from envs.tracks.raceline import BOUNDARY_MARGIN, PLANNING_MARGIN, VelocityLimits, generate_raceline
 
 DATA_DIR = Path(__file__).parent / "data"
 BUILTIN_TRACKS = ("c_track", "y_track")
@@ -114,19 +114,26 @@ def _check_closed(centerline: np.ndarray, source: str) -> np.ndarray:
 
 
 def load_track(name: str = "c_track", centerline: str | Path | None = None, raceline: str | Path | None = None,
-               limits: VelocityLimits | None = None, margin: float = 0.3) -> Track:
+               tires=None, raceline_margin: float = BOUNDARY_MARGIN, planning_margin: float = PLANNING_MARGIN) -> Track:
     """Load a built-in track by name, or a user's centreline (+ optional raceline) CSV files.
 
-    Without a raceline file, a minimum-curvature raceline is generated with ``limits`` (from the tires).
+    Without a raceline file, a built-in track uses its shipped raceline for the tire preset
+    (``tires.name``) if there is one; otherwise a minimum-curvature raceline is generated with the
+    grip limit of ``tires`` (``tires.a_lat_max``), keeping ``raceline_margin`` from the boundaries.
     """
     if centerline is None:
         if name not in BUILTIN_TRACKS:
             raise TrackFileError(f"unknown built-in track {name!r}; available: {', '.join(BUILTIN_TRACKS)} (or give a centreline file)")
         centerline = DATA_DIR / name / "centerline.csv"
+        shipped = DATA_DIR / name / f"raceline_{getattr(tires, 'name', 'turbo')}.csv"
+        if raceline is None and shipped.is_file() and (planning_margin, raceline_margin) == (PLANNING_MARGIN, BOUNDARY_MARGIN):
+            raceline = shipped
     centerline = Path(centerline)
     table = read_centerline(centerline)
     if raceline is not None:
         rl = read_raceline(raceline)
     else:
-        rl = generate_raceline(_check_closed(table, str(centerline)), limits or VelocityLimits(a_lat_max=6.0), margin=margin)
+        a_lat = tires.a_lat_max if tires is not None else 6.0
+        rl = generate_raceline(_check_closed(table, str(centerline)), VelocityLimits(a_lat_max=a_lat, margin=planning_margin),
+                               margin=raceline_margin)
     return Track(name, table, rl, source=str(centerline))

@@ -1,0 +1,34 @@
+"""Classical base controllers (pure numpy): Pure Pursuit, MAP, Follow-the-Gap."""
+from __future__ import annotations
+
+from dataclasses import fields
+from typing import Any, Callable, Mapping
+
+from controllers.base import Controller
+from controllers.pure_pursuit import PursuitParams, PurePursuit
+
+
+def _params(cls, cfg: Mapping[str, Any], skip: tuple[str, ...] = ("name",)) -> Any:
+    known = {f.name for f in fields(cls)}
+    extra = set(cfg) - known - set(skip)
+    if extra:
+        raise ValueError(f"unknown parameter(s) for controller {cfg.get('name')!r}: {', '.join(sorted(extra))}")
+    return cls(**{k: v for k, v in cfg.items() if k in known})
+
+
+def _pp(cfg, track, vehicle) -> Controller:
+    return PurePursuit(track.raceline, _params(PursuitParams, {**cfg, "wheelbase": vehicle.wheelbase}))
+
+
+CONTROLLERS: dict[str, Callable[..., Controller]] = {"pp": _pp}
+
+
+def make_controller(cfg: Mapping[str, Any], track, vehicle) -> Controller:
+    """Build the controller named ``cfg['name']`` with the remaining keys as its parameters."""
+    name = cfg.get("name")
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; available: {', '.join(sorted(CONTROLLERS))}")
+    return CONTROLLERS[name](cfg, track, vehicle)
+
+
+__all__ = ["Controller", "CONTROLLERS", "make_controller", "PurePursuit", "PursuitParams"]

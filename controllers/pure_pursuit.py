@@ -1,0 +1,84 @@
+"""Pure Pursuit on the raceline, with the speed-dependent look-ahead of racing stacks.
+
+The look-ahead geometry and the speed law are shared with MAP, which differs only in how it
+turns the look-ahead point into a steering angle.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.base import Controller
+from envs.car import CarState, Scan
+from envs.geometry import to_car_frame
+from envs.tracks.track import Raceline
+
+
+@dataclass(frozen=True)
+class PursuitParams:
+    """Names as in F1TENTH racing stacks (ForzaETH's MAP/PP configs)."""
+
+    lookahead_gain: float = 0.6  # m: L = offset + gain * v
+    lookahead_offset: float = -0.165
+    lookahead_min: float = 0.8
+    lookahead_max: float = 5.0
+    speed_lookahead_time: float = 0.25  # s: raceline speed taken this far ahead
+    speed_scale: float = 1.0  # fraction of the raceline's planned speed
+    lat_err_speed_gain: float = 0.5  # speed reduced by gain * |d| [1/m] ...
+    curvy_kappa: float = 0.3  # ... where the raceline ahead curves more than this [1/m]
+    steer_rate_limit: float = 0.4  # rad per tick (40 Hz)
+    wheelbase: float = 0.307
+
+
+class PursuitBase(Controller):
+    """Look-ahead point on the raceline plus the speed law; subclasses choose the steering law."""
+
+    def __init__(self, raceline: Raceline, params: PursuitParams = PursuitParams()):
+        self.raceline = raceline
+        self.p = params
+        self.reset()
+
+    def reset(self) -> None:
+        self._s: float | None = None
+        self._steer = 0.0
+
+    def lookahead(self, st: CarState) -> tuple[float, float, float, float]:
+        """(s, d, eta, L): Frenet position, angle to the look-ahead point in the car frame, its distance."""
+        p = self.p
+        s, d = self.raceline.curve.project(st.x, st.y, self._s)
+        self._s = s
+        v = max(st.v_x, 0.0)
+        L = np.clip(p.lookahead_offset + p.lookahead_gain * v, max(p.lookahead_min, np.sqrt(2.0) * abs(d)), p.lookahead_max)
+        target = self.raceline.curve.position(s + L)
+        local = to_car_frame(target, st.x, st.y, st.yaw)
+        eta = float(np.arctan2(local[1], local[0]))
+        return s, d, eta, float(np.hypot(local[0], local[1]))
+
+    def speed(self, st: CarState, s: float, d: float) -> float:
+        p = self.p
+        s_ahead = s + max(st.v_x, 0.0) * p.speed_lookahead_time
+        v = float(self.raceline.speed(s_ahead)) * p.speed_scale
+        kappa = abs(float(self.raceline.curve.curvature(s_ahead)))
+        if kappa > p.curvy_kappa:
+            v *= max(1.0 - p.lat_err_speed_gain * abs(d), 0.5)
+        return v
+
+    def rate_limited(self, steer: float) -> float:
+        lim = self.p.steer_rate_limit
+        self._steer = float(np.clip(steer, self._steer - lim, self._steer + lim))
+        return self._steer
+
+    def steering(self, st: CarState, eta: float, L: float) -> float:
+        raise NotImplementedError
+
+    def compute(self, state: CarState, scan: Scan | None) -> tuple[float, float]:
+        s, d, eta, L = self.lookahead(state)
+        return self.rate_limited(self.steering(state, eta, L)), self.speed(state, s, d)
+
+
+class PurePursuit(PursuitBase):
+    """Geometric, no-slip steering: delta = atan(2 wheelbase sin(eta) / L)."""
+
+    def steering(self, st: CarState, eta: float, L: float) -> float:
+        return float(np.arctan(2.0 * self.p.wheelbase * np.sin(eta) / L))

@@ -1,0 +1,83 @@
+"""Lap counting and timing on the raceline's s, with boundary-violation flags."""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+
+@dataclass
+class Lap:
+    index: int
+    t_start: float  # car clock [s]
+    t_end: float
+    wall_end: float  # wall-clock time.time() when the lap ended
+    violations: int  # boundary violations (entries into "outside") during the lap
+    max_speed: float
+    standing_start: bool  # the first lap from standstill is not a flying lap
+
+    @property
+    def time(self) -> float:
+        return self.t_end - self.t_start
+
+    @property
+    def clean(self) -> bool:
+        return self.violations == 0
+
+    def as_row(self) -> dict:
+        d = asdict(self)
+        d["lap_time"] = self.time
+        d["clean"] = self.clean
+        return d
+
+
+class LapCounter:
+    """Counts laps from the progress along the raceline.
+
+    Progress is the unwrapped sum of s increments, so the start/finish seam and small backward
+    motions are handled; lap k ends when progress passes k track lengths from where counting
+    started (the start line is s = 0).
+    """
+
+    def __init__(self, length: float, t: float, s: float, speed: float = 0.0):
+        self.length = length
+        self.laps: list[Lap] = []
+        self._s = s
+        # Progress measured from the start line; a car placed just behind it is at negative progress.
+        self._progress = s if s < 0.5 * length else s - length
+        self._t_start = t
+        self._t = t
+        self._violations = 0
+        self._max_speed = 0.0
+        self._outside = False
+        self._standing = abs(speed) < 0.5
+
+    def update(self, t: float, s: float, inside: bool, speed: float) -> Lap | None:
+        """Feed one tick; returns the Lap just completed, if any."""
+        ds = (s - self._s + 0.5 * self.length) % self.length - 0.5 * self.length
+        self._s = s
+        t_prev, self._t = self._t, t
+        self._progress += ds
+        self._max_speed = max(self._max_speed, speed)
+        if not inside and not self._outside:
+            self._violations += 1
+        self._outside = not inside
+        target = (len(self.laps) + 1) * self.length
+        if self._progress < target:
+            return None
+        # Crossing time interpolated inside the tick (ticks are 25 ms; lap-time spreads are ~50 ms).
+        t_cross = t - (t - t_prev) * (self._progress - target) / ds if ds > 0 else t
+        lap = Lap(len(self.laps), self._t_start, t_cross, time.time(), self._violations, self._max_speed, self._standing)
+        self.laps.append(lap)
+        self._t_start = t_cross
+        self._violations = 1 if self._outside else 0
+        self._max_speed = speed
+        self._standing = False
+        return lap
+
+    @property
+    def current_violations(self) -> int:
+        return self._violations
+
+    @property
+    def progress(self) -> float:
+        return self._progress

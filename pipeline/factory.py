@@ -1,0 +1,46 @@
+"""Build the pipeline's objects (tires, track, car, controller) from the Hydra config."""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from omegaconf import DictConfig, OmegaConf
+
+from controllers.base import Controller
+from envs.car import Car
+from envs.sim import LidarConfig, SimCar, SimEffects, TireParams, VehicleParams
+from envs.tracks import Track, load_track
+
+
+def _plain(cfg: Any) -> dict:
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
+    return dict(cfg or {})
+
+
+def make_tires(cfg: Mapping) -> TireParams:
+    return TireParams.from_mapping(_plain(cfg), source="tires config")
+
+
+def make_track(cfg: Mapping, tires: TireParams) -> Track:
+    c = _plain(cfg)
+    return load_track(c["name"], centerline=c.get("centerline"), raceline=c.get("raceline"), tires=tires,
+                      raceline_margin=c.get("raceline_margin", 0.3), planning_margin=c.get("planning_margin", 0.85))
+
+
+def make_vehicle(env_cfg: Mapping) -> VehicleParams:
+    return VehicleParams.from_mapping(_plain(env_cfg).get("vehicle"))
+
+
+def make_car(env_cfg: Mapping, track: Track, tires: TireParams, seed: int = 0) -> Car:
+    c = _plain(env_cfg)
+    if c.get("name", "sim") != "sim":
+        raise ValueError(f"env={c.get('name')!r} is not available yet; use env=sim")
+    lidar = c.get("lidar")
+    return SimCar(track, VehicleParams.from_mapping(c.get("vehicle")), tires, SimEffects.from_mapping(c.get("effects")),
+                  LidarConfig(**lidar) if lidar is not None else None, dt=float(c.get("dt", 0.005)), seed=seed)
+
+
+def make_controller(cfg: Mapping, track: Track, vehicle: VehicleParams) -> Controller:
+    from controllers import make_controller as _make
+
+    return _make(_plain(cfg), track, vehicle)
