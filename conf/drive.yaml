@@ -3,7 +3,7 @@ defaults:
   - env: sim
   - track: c_track
   - tires: turbo
-  - controller: pp
+  - controller: map
   - _self_
 seed: 0
 laps: 5

@@ -5,6 +5,7 @@ from dataclasses import fields
 from typing import Any, Callable, Mapping
 
 from controllers.base import Controller
+from controllers.map import MAPController, build_map
 from controllers.pure_pursuit import PursuitParams, PurePursuit
 
 
@@ -16,19 +17,20 @@ def _params(cls, cfg: Mapping[str, Any], skip: tuple[str, ...] = ("name",)) -> A
     return cls(**{k: v for k, v in cfg.items() if k in known})
 
 
-def _pp(cfg, track, vehicle) -> Controller:
+def _pp(cfg, track, vehicle, tires_name) -> Controller:
     return PurePursuit(track.raceline, _params(PursuitParams, {**cfg, "wheelbase": vehicle.wheelbase}))
 
 
-CONTROLLERS: dict[str, Callable[..., Controller]] = {"pp": _pp}
+# Builders take (config, track, vehicle parameters, tire preset name).
+CONTROLLERS: dict[str, Callable[..., Controller]] = {"pp": _pp, "map": build_map}
 
 
-def make_controller(cfg: Mapping[str, Any], track, vehicle) -> Controller:
+def make_controller(cfg: Mapping[str, Any], track, vehicle, tires_name: str) -> Controller:
     """Build the controller named ``cfg['name']`` with the remaining keys as its parameters."""
     name = cfg.get("name")
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; available: {', '.join(sorted(CONTROLLERS))}")
-    return CONTROLLERS[name](cfg, track, vehicle)
+    return CONTROLLERS[name](cfg, track, vehicle, tires_name)
 
 
-__all__ = ["Controller", "CONTROLLERS", "make_controller", "PurePursuit", "PursuitParams"]
+__all__ = ["Controller", "CONTROLLERS", "make_controller", "MAPController", "PurePursuit", "PursuitParams"]

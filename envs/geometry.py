@@ -35,33 +35,29 @@ def point_in_polygon(x: float, y: float, poly: np.ndarray) -> bool:
     return inside
 
 
-def segments_intersect(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
-    """Proper intersection test between segment sets a (N, 2) and b (M, 2); returns (N, M) bools."""
+@numba.njit(cache=True)
+def first_crossing(a: np.ndarray, b: np.ndarray, same: bool) -> tuple[int, int]:
+    """First pair (i, j) of crossing edges between closed polylines a and b, or (-1, -1).
 
-    def cross(o, p, q):
-        return (p[..., 0] - o[..., 0]) * (q[..., 1] - o[..., 1]) - (p[..., 1] - o[..., 1]) * (q[..., 0] - o[..., 0])
-
-    A0, A1 = a0[:, None, :], a1[:, None, :]
-    B0, B1 = b0[None, :, :], b1[None, :, :]
-    d1 = cross(B0, B1, A0)
-    d2 = cross(B0, B1, A1)
-    d3 = cross(A0, A1, B0)
-    d4 = cross(A0, A1, B1)
-    return (d1 * d2 < 0) & (d3 * d4 < 0)
-
-
-def polyline_self_intersections(poly: np.ndarray) -> list[tuple[int, int]]:
-    """Index pairs of non-adjacent edges of a closed polyline that cross each other."""
-    p0 = poly
-    p1 = np.roll(poly, -1, axis=0)
-    n = len(poly)
-    hits = []
-    for start in range(0, n, 512):
-        stop = min(start + 512, n)
-        m = segments_intersect(p0[start:stop], p1[start:stop], p0, p1)
-        for i, j in zip(*np.nonzero(m)):
-            i = int(i) + start
-            j = int(j)
-            if j > i + 1 and not (i == 0 and j == n - 1):
-                hits.append((i, j))
-    return hits
+    With ``same`` (a is b), adjacent edges, which share a vertex, are not counted.
+    """
+    n, m = a.shape[0], b.shape[0]
+    for i in range(n):
+        ax0, ay0 = a[i, 0], a[i, 1]
+        ax1, ay1 = a[(i + 1) % n, 0], a[(i + 1) % n, 1]
+        for j in range(i + 2 if same else 0, m):
+            if same and i == 0 and j == m - 1:
+                continue
+            bx0, by0 = b[j, 0], b[j, 1]
+            bx1, by1 = b[(j + 1) % m, 0], b[(j + 1) % m, 1]
+            if max(ax0, ax1) < min(bx0, bx1) or max(bx0, bx1) < min(ax0, ax1):
+                continue
+            if max(ay0, ay1) < min(by0, by1) or max(by0, by1) < min(ay0, ay1):
+                continue
+            d1 = (bx1 - bx0) * (ay0 - by0) - (by1 - by0) * (ax0 - bx0)
+            d2 = (bx1 - bx0) * (ay1 - by0) - (by1 - by0) * (ax1 - bx0)
+            d3 = (ax1 - ax0) * (by0 - ay0) - (ay1 - ay0) * (bx0 - ax0)
+            d4 = (ax1 - ax0) * (by1 - ay0) - (ay1 - ay0) * (bx1 - ax0)
+            if d1 * d2 < 0.0 and d3 * d4 < 0.0:
+                return i, j
+    return -1, -1

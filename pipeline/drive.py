@@ -20,7 +20,7 @@ def main(cfg: DictConfig) -> None:
     tires = make_tires(cfg.tires)
     track = make_track(cfg.track, tires)
     car = make_car(cfg.env, track, tires, seed=cfg.seed)
-    controller = make_controller(cfg.controller, track, make_vehicle(cfg.env))
+    controller = make_controller(cfg.controller, track, make_vehicle(cfg.env), tires)
     trace = drive(car, controller, track, until=lambda laps: len(laps) >= cfg.laps, max_time=cfg.max_time)
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     with open(run_dir / "laps.csv", "w", newline="") as f:

@@ -5,6 +5,7 @@ from typing import Any, Mapping
 
 from omegaconf import DictConfig, OmegaConf
 
+import controllers
 from controllers.base import Controller
 from envs.car import Car
 from envs.sim import LidarConfig, SimCar, SimEffects, TireParams, VehicleParams
@@ -40,7 +41,5 @@ def make_car(env_cfg: Mapping, track: Track, tires: TireParams, seed: int = 0) -
                   LidarConfig(**lidar) if lidar is not None else None, dt=float(c.get("dt", 0.005)), seed=seed)
 
 
-def make_controller(cfg: Mapping, track: Track, vehicle: VehicleParams) -> Controller:
-    from controllers import make_controller as _make
-
-    return _make(_plain(cfg), track, vehicle)
+def make_controller(cfg: Mapping, track: Track, vehicle: VehicleParams, tires: TireParams) -> Controller:
+    return controllers.make_controller(_plain(cfg), track, vehicle, tires.name)

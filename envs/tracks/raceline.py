@@ -2,11 +2,11 @@
 
 The minimum-curvature problem is the classic one (Braghin et al.; Heilmeier et al.'s
 trajectory-planning-helpers): shift every centreline point along its normal by alpha_i,
-minimise the summed squared curvature, keep alpha inside the track minus a margin.
-With curvature approximated by second differences of uniformly spaced points, this is a
-bounded linear least-squares problem, which scipy's ``lsq_linear`` solves exactly. We use
-that instead of trajectory-planning-helpers because the latter pins a quadprog release that
-does not import on Python 3.11 and brings an LGPL dependency for ~30 lines of maths.
+minimise the integral of squared curvature, keep alpha inside the track minus a margin.
+We solve it with scipy's bounded least squares on the exact discrete curvature instead of
+trajectory-planning-helpers: that package pins a quadprog release that does not import on
+Python 3.11, adds an LGPL dependency, and its QP linearises curvature around the centreline,
+which biases wide sections (on a circle it moves the line inward, towards more curvature).
 """
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.optimize import lsq_linear
+from scipy.optimize import least_squares
 
 from envs.tracks.curve import ClosedCurve
 from envs.tracks.io import RacelineData
@@ -38,9 +38,13 @@ class VelocityLimits:
     margin: float = PLANNING_MARGIN
 
 
-def min_curvature_offsets(center: ClosedCurve, w_right: np.ndarray, w_left: np.ndarray, margin: float,
-                          iterations: int = 3) -> np.ndarray:
-    """Lateral offsets alpha (left positive) at ``center.points`` that minimise curvature."""
+def min_curvature_offsets(center: ClosedCurve, w_right: np.ndarray, w_left: np.ndarray, margin: float) -> np.ndarray:
+    """Lateral offsets alpha (left positive) at ``center.points`` that minimise the integral of curvature^2.
+
+    The discrete curvature of three consecutive points (Menger curvature) times sqrt(ds) is the
+    residual of a bounded nonlinear least-squares problem; each residual depends on three offsets,
+    so the Jacobian is banded and scipy's trust-region solver needs only a few evaluations.
+    """
     n = len(center.points)
     c = center.points
     nrm = center.normal(center.s_knots[:-1])
@@ -48,24 +52,20 @@ def min_curvature_offsets(center: ClosedCurve, w_right: np.ndarray, w_left: np.n
     hi = w_left - margin
     if np.any(hi <= lo):
         raise ValueError(f"track narrower than twice the margin {margin} m somewhere")
-    diag = np.full(n, -2.0)
-    D2 = sp.diags([np.ones(n - 1), diag, np.ones(n - 1)], [-1, 0, 1], format="lil")
-    D2[0, n - 1] = 1.0
-    D2[n - 1, 0] = 1.0
-    D2 = D2.tocsr()
-    alpha = np.zeros(n)
-    weights = np.ones(n)
-    for _ in range(iterations):
-        # Weight each second difference by 1/ds^2 of the current solution, so that it is curvature.
-        W = sp.diags(weights)
-        A = sp.vstack([W @ D2 @ sp.diags(nrm[:, 0]), W @ D2 @ sp.diags(nrm[:, 1])]).tocsr()
-        b = -np.concatenate([W @ (D2 @ c[:, 0]), W @ (D2 @ c[:, 1])])
-        alpha = lsq_linear(A, b, bounds=(lo, hi), method="trf", tol=1e-10, lsmr_tol="auto").x
+
+    def residuals(alpha: np.ndarray) -> np.ndarray:
         p = c + alpha[:, None] * nrm
-        ds = np.hypot(*(np.roll(p, -1, axis=0) - p).T)
-        ds = 0.5 * (ds + np.roll(ds, 1))
-        weights = (np.mean(ds) / ds) ** 2
-    return alpha
+        a = p - np.roll(p, 1, axis=0)  # p_i - p_{i-1}
+        b = np.roll(p, -1, axis=0) - p  # p_{i+1} - p_i
+        la, lb = np.hypot(a[:, 0], a[:, 1]), np.hypot(b[:, 0], b[:, 1])
+        lc = np.hypot(*(a + b).T)
+        kappa = 2.0 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]) / (la * lb * lc)
+        return kappa * np.sqrt(0.5 * (la + lb))
+
+    i = np.arange(n)
+    sparsity = sp.csr_matrix((np.ones(3 * n), (np.repeat(i, 3), (np.repeat(i, 3) + np.tile([-1, 0, 1], n)) % n)), shape=(n, n))
+    x0 = np.clip(np.zeros(n), lo + 1e-9, hi - 1e-9)
+    return least_squares(residuals, x0, jac_sparsity=sparsity, bounds=(lo, hi), method="dogbox", xtol=1e-6, ftol=1e-8).x
 
 
 def velocity_profile(kappa: np.ndarray, ds: float, lim: VelocityLimits) -> tuple[np.ndarray, np.ndarray]:

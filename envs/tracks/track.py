@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from envs.geometry import point_in_polygon, polyline_self_intersections, segments_intersect
+from envs.geometry import first_crossing, point_in_polygon
 from envs.tracks.curve import ClosedCurve
 from envs.tracks.io import RacelineData, TrackFileError, read_centerline, read_raceline
 from envs.tracks.raceline import BOUNDARY_MARGIN, PLANNING_MARGIN, VelocityLimits, generate_raceline
@@ -57,7 +57,7 @@ class Track:
         pos = self.center.position(s_b)
         self.left = pos + self.w_left[:, None] * nrm
         self.right = pos - self.w_right[:, None] * nrm
-        self._check_boundaries()
+        self._check_boundaries(self.center.curvature(s_b))
         self.raceline = Raceline(ClosedCurve(raceline.xy, spacing=0.05), raceline.s, raceline.vx, raceline.ax)
         self.start_pose = self._start_pose()
 
@@ -82,18 +82,24 @@ class Track:
         x, y = self.raceline.curve.position(0.0)
         return float(x), float(y), float(self.raceline.curve.heading(0.0))
 
-    def _check_boundaries(self) -> None:
-        for side, poly in (("left", self.left), ("right", self.right)):
-            hits = polyline_self_intersections(poly)
-            if hits:
-                i = hits[0][0]
+    def _check_boundaries(self, kappa: np.ndarray) -> None:
+        for side, poly, inner in (("left", self.left, self.w_left * kappa), ("right", self.right, -self.w_right * kappa)):
+            # Wider than the turn radius on the inside of a curve: the offset line runs backwards.
+            folded = np.nonzero(inner >= 1.0)[0]
+            if len(folded):
+                i = folded[0]
+                raise TrackFileError(
+                    f"{self.source}: the {side} boundary folds over itself near x={poly[i, 0]:.2f}, y={poly[i, 1]:.2f} "
+                    f"(half-width {inner[i] / abs(kappa[i]):.2f} m > turn radius {1 / abs(kappa[i]):.2f} m)"
+                )
+            i, _ = first_crossing(poly, poly, True)
+            if i >= 0:
                 raise TrackFileError(
                     f"{self.source}: the {side} boundary intersects itself near x={poly[i, 0]:.2f}, y={poly[i, 1]:.2f} "
                     "(track too wide for its curvature, or the centreline crosses itself)"
                 )
-        cross = segments_intersect(self.left, np.roll(self.left, -1, 0), self.right, np.roll(self.right, -1, 0))
-        if cross.any():
-            i = int(np.nonzero(cross)[0][0])
+        i, _ = first_crossing(self.left, self.right, False)
+        if i >= 0:
             raise TrackFileError(f"{self.source}: left and right boundaries cross near x={self.left[i, 0]:.2f}, y={self.left[i, 1]:.2f}")
 
 

@@ -1,0 +1,15 @@
+# MAP, Model- and Acceleration-based Pursuit (controllers/map.py): PP's look-ahead point and speed
+# law, steering from the tire model's steady-state lateral-acceleration table.
+name: map
+# null: the shipped table for the current tires preset (controllers/luts/<tires>.csv); or a CSV path,
+# e.g. one generated for your own tires: python -m controllers.map_lut --tires my_tires.yaml --out my_lut.csv
+lut: null
+lookahead_gain: 0.5   # PP's 0.6 works too; 0.5 halves MAP's lateral error at the same lap time
+lookahead_offset: -0.165
+lookahead_min: 0.8
+lookahead_max: 5.0
+speed_lookahead_time: 0.25
+speed_scale: 1.0
+lat_err_speed_gain: 0.5
+curvy_kappa: 0.3
+steer_rate_limit: 0.4
