@@ -3,8 +3,6 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
-import numpy as np
-
 from envs.car import CarState, Scan
 
 MAX_STEER = 0.4189
@@ -30,4 +28,4 @@ class Controller(ABC):
         if not state.is_finite():
             raise ValueError(f"{type(self).__name__}: non-finite state estimate {state}")
         steer, speed = self.compute(state, scan)
-        return float(np.clip(steer, -MAX_STEER, MAX_STEER)), float(np.clip(speed, 0.0, MAX_SPEED))
+        return min(max(float(steer), -MAX_STEER), MAX_STEER), min(max(float(speed), 0.0), MAX_SPEED)

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from envs.fastmath import interp
 from envs.sim import dynamics as dyn
 from envs.sim.vehicle import TireParams, VehicleParams, load_tires, param_vector
 
@@ -69,13 +70,22 @@ class SteeringLUT:
     source: str = "<memory>"
 
     @cached_property
+    def _dv(self) -> float:
+        return float((self.speeds[-1] - self.speeds[0]) / max(len(self.speeds) - 1, 1)) or 1.0
+
+    @cached_property
     def valid(self) -> np.ndarray:
         """Number of known cells (before saturation) per speed row."""
         return np.isfinite(self.a_lat).sum(axis=1)
 
+    @cached_property
+    def _rows(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per speed row, the known (a_lat, steering) pairs, contiguous for the numba interpolation."""
+        return [(np.ascontiguousarray(self.a_lat[i, :n]), np.ascontiguousarray(self.steers[:n])) for i, n in enumerate(self.valid)]
+
     def _column_steer(self, i: int, a_abs: float) -> float:
-        n = self.valid[i]
-        return float(np.interp(a_abs, self.a_lat[i, :n], self.steers[:n]))
+        a, steer = self._rows[i]
+        return interp(a_abs, a, steer)
 
     def steer(self, v: float, a_lat: float) -> float:
         """Steering angle for lateral acceleration ``a_lat`` at speed ``v``.
@@ -86,7 +96,11 @@ class SteeringLUT:
         """
         sp = self.speeds
         v = min(max(v, sp[0]), sp[-1])
-        i = min(max(int(np.searchsorted(sp, v, side="right")) - 1, 0), len(sp) - 1)
+        i = min(max(int((v - sp[0]) / self._dv), 0), len(sp) - 1)
+        while i + 1 < len(sp) and sp[i + 1] <= v:  # the speed axis is near-uniform: fix up rounding
+            i += 1
+        while i > 0 and sp[i] > v:
+            i -= 1
         k = min(i + 1, len(sp) - 1)
         w = 0.0 if k == i else (v - sp[i]) / (sp[k] - sp[i])
         a_abs = abs(a_lat)

@@ -5,13 +5,12 @@ turns the look-ahead point into a steering angle.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
-import numpy as np
 
 from controllers.base import Controller
 from envs.car import CarState, Scan
-from envs.geometry import to_car_frame
 from envs.tracks.track import Raceline
 
 
@@ -49,24 +48,25 @@ class PursuitBase(Controller):
         s, d = self.raceline.curve.project(st.x, st.y, self._s)
         self._s = s
         v = max(st.v_x, 0.0)
-        L = np.clip(p.lookahead_offset + p.lookahead_gain * v, max(p.lookahead_min, np.sqrt(2.0) * abs(d)), p.lookahead_max)
-        target = self.raceline.curve.position(s + L)
-        local = to_car_frame(target, st.x, st.y, st.yaw)
-        eta = float(np.arctan2(local[1], local[0]))
-        return s, d, eta, float(np.hypot(local[0], local[1]))
+        L = min(max(p.lookahead_offset + p.lookahead_gain * v, p.lookahead_min, math.sqrt(2.0) * abs(d)), p.lookahead_max)
+        tx, ty, _, _ = self.raceline.curve.at(s + L)
+        c, sn = math.cos(st.yaw), math.sin(st.yaw)
+        lx = c * (tx - st.x) + sn * (ty - st.y)
+        ly = -sn * (tx - st.x) + c * (ty - st.y)
+        return s, d, math.atan2(ly, lx), math.hypot(lx, ly)
 
     def speed(self, st: CarState, s: float, d: float) -> float:
         p = self.p
         s_ahead = s + max(st.v_x, 0.0) * p.speed_lookahead_time
-        v = float(self.raceline.speed(s_ahead)) * p.speed_scale
-        kappa = abs(float(self.raceline.curve.curvature(s_ahead)))
+        v = self.raceline.speed(s_ahead) * p.speed_scale
+        kappa = abs(self.raceline.curve.at(s_ahead)[3])
         if kappa > p.curvy_kappa:
             v *= max(1.0 - p.lat_err_speed_gain * abs(d), 0.5)
         return v
 
     def rate_limited(self, steer: float) -> float:
         lim = self.p.steer_rate_limit
-        self._steer = float(np.clip(steer, self._steer - lim, self._steer + lim))
+        self._steer = min(max(steer, self._steer - lim), self._steer + lim)
         return self._steer
 
     def steering(self, st: CarState, eta: float, L: float) -> float:
@@ -81,4 +81,4 @@ class PurePursuit(PursuitBase):
     """Geometric, no-slip steering: delta = atan(2 wheelbase sin(eta) / L)."""
 
     def steering(self, st: CarState, eta: float, L: float) -> float:
-        return float(np.arctan(2.0 * self.p.wheelbase * np.sin(eta) / L))
+        return math.atan(2.0 * self.p.wheelbase * math.sin(eta) / L)

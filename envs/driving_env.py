@@ -49,7 +49,7 @@ class DrivingEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if seed is not None:
-            self.car.rng = np.random.default_rng(seed)
+            self.car.seed(seed)
         self.car.reset()
         self.monitor = RaceMonitor(self.car, self.track)
         tick = self.monitor.update()

@@ -33,9 +33,10 @@ class Lap:
 class LapCounter:
     """Counts laps from the progress along the raceline.
 
-    Progress is the unwrapped sum of s increments, so the start/finish seam and small backward
-    motions are handled; lap k ends when progress passes k track lengths from where counting
-    started (the start line is s = 0).
+    Progress is the unwrapped sum of s increments from the start line (s = 0), so the seam and
+    small backward motions are handled; a lap ends each time progress passes a multiple of the
+    track length. A car that starts behind the line drives an out-lap: timing starts when it
+    first crosses the line.
     """
 
     def __init__(self, length: float, t: float, s: float, speed: float = 0.0):
@@ -50,6 +51,7 @@ class LapCounter:
         self._max_speed = 0.0
         self._outside = False
         self._standing = abs(speed) < 0.5
+        self._next = 0.0 if self._progress < 0.0 else length  # progress at the next line crossing
 
     def update(self, t: float, s: float, inside: bool, speed: float) -> Lap | None:
         """Feed one tick; returns the Lap just completed, if any."""
@@ -61,13 +63,15 @@ class LapCounter:
         if not inside and not self._outside:
             self._violations += 1
         self._outside = not inside
-        target = (len(self.laps) + 1) * self.length
-        if self._progress < target:
+        if self._progress < self._next:
             return None
         # Crossing time interpolated inside the tick (ticks are 25 ms; lap-time spreads are ~50 ms).
-        t_cross = t - (t - t_prev) * (self._progress - target) / ds if ds > 0 else t
-        lap = Lap(len(self.laps), self._t_start, t_cross, time.time(), self._violations, self._max_speed, self._standing)
-        self.laps.append(lap)
+        t_cross = t - (t - t_prev) * (self._progress - self._next) / ds if ds > 0 else t
+        lap = None
+        if self._next > 0.0:
+            lap = Lap(len(self.laps), self._t_start, t_cross, time.time(), self._violations, self._max_speed, self._standing)
+            self.laps.append(lap)
+        self._next += self.length
         self._t_start = t_cross
         self._violations = 1 if self._outside else 0
         self._max_speed = speed

@@ -2,6 +2,7 @@
 of a real F1TENTH car (actuation delay, servo lag, state-estimate noise, LiDAR noise)."""
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -10,7 +11,7 @@ import numpy as np
 
 from envs.car import Car, CarState, Scan
 from envs.sim import dynamics as dyn
-from envs.sim.lidar import Lidar, LidarConfig
+from envs.sim.lidar import Lidar, LidarConfig, seed_noise
 from envs.sim.vehicle import TireParams, VehicleParams, load_tires, param_vector
 from envs.tracks.track import Track
 
@@ -50,12 +51,17 @@ class SimCar(Car):
         self.effects = effects
         self.dt = dt
         self.rear_axle_offset = vehicle.l_r
-        self.rng = np.random.default_rng(seed)
-        self.lidar = Lidar(track.walls(lidar.wall_offset), lidar, seed=seed) if lidar is not None else None
+        self.lidar = Lidar(track.walls(lidar.wall_offset), lidar) if lidar is not None else None
+        self.seed(seed)
         self._scan_buf = np.empty(lidar.n_beams) if lidar is not None else None
         self.reset()
 
     # --- simulator-only API -------------------------------------------------------------------
+    def seed(self, seed: int) -> None:
+        """Seed the estimate noise and randomisation, and the LiDAR noise (numba's RNG is process-wide)."""
+        self.rng = np.random.default_rng(seed)
+        seed_noise(seed)
+
     def reset(self, pose: tuple[float, float, float] | None = None, speed: float = 0.0) -> None:
         """Place the car (default: on the raceline at s = 0), draw the per-episode randomisation."""
         x, y, yaw = pose if pose is not None else self.track.start_pose
@@ -105,10 +111,10 @@ class SimCar(Car):
         return self._scan
 
     def send(self, steer: float, speed: float) -> None:
-        if not (np.isfinite(steer) and np.isfinite(speed)):
+        if not (math.isfinite(steer) and math.isfinite(speed)):
             raise ValueError(f"non-finite command: steer={steer}, speed={speed}")
         v = self.vehicle
-        cmd = (float(np.clip(steer, -v.max_steer, v.max_steer)), float(np.clip(speed, -v.v_max, v.v_max)))
+        cmd = (min(max(steer, -v.max_steer), v.max_steer), min(max(speed, -v.v_max), v.v_max))
         if self.delay_steps == 0:
             self._cmd = cmd
         else:

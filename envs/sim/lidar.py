@@ -131,12 +131,13 @@ def _fill(x0, y0, ex, ey, lo, hi, angle_min, angle_max, inc, dirs, out):
 class Lidar:
     """A LiDAR bound to a set of walls."""
 
-    def __init__(self, walls: list[np.ndarray], cfg: LidarConfig = LidarConfig(), seed: int = 0):
+    def __init__(self, walls: list[np.ndarray], cfg: LidarConfig = LidarConfig(), seed: int | None = None):
         self.cfg = cfg
         self.segments = wall_segments(walls, cfg.wall_tolerance)
         self.angles = cfg.angle_min + cfg.angle_increment * np.arange(cfg.n_beams)
         self._dirs = np.ascontiguousarray(np.stack([np.cos(self.angles), np.sin(self.angles)], axis=1))
-        seed_noise(seed)
+        if seed is not None:
+            seed_noise(seed)
 
     def scan(self, x: float, y: float, yaw: float, out: np.ndarray | None = None) -> np.ndarray:
         """Ranges at a car pose (centre of gravity x, y, yaw); the sensor sits ``mount_x`` ahead."""

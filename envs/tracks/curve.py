@@ -97,7 +97,11 @@ class ClosedCurve:
         return s, d
 
     def relative_heading(self, s: float, yaw: float) -> float:
-        return float(wrap_angle(yaw - self.heading(s)))
+        return float(wrap_angle(yaw - self.at(s)[2]))
+
+    def at(self, s: float) -> tuple[float, float, float, float]:
+        """(x, y, heading, curvature) at one s: the scalar fast path of the 40 Hz loop."""
+        return _at(self.coef, self.s_knots, self.spacing, float(s) % self.length)
 
 
 @numba.njit(cache=True, fastmath=True)
@@ -110,6 +114,14 @@ def _eval(coef: np.ndarray, i: int, u: float) -> tuple[float, float, float, floa
     ddx = 6.0 * c[0, 0] * u + 2.0 * c[1, 0]
     ddy = 6.0 * c[0, 1] * u + 2.0 * c[1, 1]
     return px, py, dx, dy, ddx, ddy
+
+
+@numba.njit(cache=True, fastmath=True)
+def _at(coef, knots, spacing, s):
+    i = min(int(s / spacing), coef.shape[0] - 1)
+    px, py, dx, dy, ddx, ddy = _eval(coef, i, s - knots[i])
+    norm = np.sqrt(dx * dx + dy * dy)
+    return px, py, np.arctan2(dy, dx), (dx * ddy - dy * ddx) / (norm * norm * norm)
 
 
 @numba.njit(cache=True, fastmath=True)

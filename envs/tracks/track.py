@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from envs.fastmath import interp_periodic
 from envs.geometry import first_crossing, point_in_polygon
 from envs.tracks.curve import ClosedCurve
 from envs.tracks.io import RacelineData, TrackFileError, read_centerline, read_raceline
@@ -28,8 +29,9 @@ class Raceline:
     def length(self) -> float:
         return self.curve.length
 
-    def speed(self, s: np.ndarray | float) -> np.ndarray:
-        return np.interp(np.mod(s, self.length), self.s, self.vx, period=self.length)
+    def speed(self, s: float) -> float:
+        """Planned speed at s (linear between the raceline's points, across the seam too)."""
+        return interp_periodic(float(s), self.s, self.vx, self.length)
 
     def frenet(self, x: float, y: float, yaw: float, s_hint: float | None = None) -> tuple[float, float, float]:
         """(s, d, delta_psi) of a pose: progress, lateral offset (left > 0), heading error."""
