@@ -1,0 +1,116 @@
+"""Figures of a deployment run (PNG): trajectory coloured by speed, speed and time delta along s
+against a reference, lap-time histogram; as in the paper's per-deployment figures."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from envs.laps import Lap  # noqa: E402
+from envs.tracks.track import Track  # noqa: E402
+
+
+@dataclass
+class LapProfile:
+    """One lap as functions of progress s from the start line: time since the line, speed, path."""
+
+    label: str
+    s: np.ndarray
+    t: np.ndarray
+    v: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+
+    def time_at(self, s: np.ndarray) -> np.ndarray:
+        return np.interp(s, self.s, self.t)
+
+    def save(self, path: Path) -> None:
+        np.savez(path, label=self.label, s=self.s, t=self.t, v=self.v, x=self.x, y=self.y)
+
+    @classmethod
+    def load(cls, path: Path) -> "LapProfile":
+        d = np.load(path)
+        return cls(str(d["label"]), d["s"], d["t"], d["v"], d["x"], d["y"])
+
+
+def lap_profile(trace: dict[str, np.ndarray], lap: Lap, length: float, label: str) -> LapProfile:
+    """Cut one lap out of a per-tick trace (columns t, x, y, v, s) by its start and end times."""
+    sel = (trace["t"] >= lap.t_start) & (trace["t"] <= lap.t_end)
+    s = np.unwrap(trace["s"][sel], period=length)
+    s -= np.round(s[0] / length) * length  # the lap starts at the line: s ~ 0
+    keep = np.concatenate([[True], np.diff(s) > 0])  # progress must increase for interpolation
+    return LapProfile(label, s[keep], trace["t"][sel][keep] - lap.t_start, trace["v"][sel][keep],
+                      trace["x"][sel][keep], trace["y"][sel][keep])
+
+
+def planned_profile(track: Track) -> LapProfile:
+    """The raceline's planned lap: a reference when there is no other run to compare with."""
+    rl = track.raceline
+    s = np.append(rl.s, track.length)
+    v = np.append(rl.vx, rl.vx[0])
+    t = np.concatenate([[0.0], np.cumsum(np.diff(s) / (0.5 * (v[1:] + v[:-1])))])
+    xy = rl.curve.position(s)
+    return LapProfile("raceline plan", s, t, v, xy[:, 0], xy[:, 1])
+
+
+def _track(ax, track: Track) -> None:
+    for b in (track.left, track.right):
+        ax.plot(*np.vstack([b, b[:1]]).T, color="k", lw=0.8)
+    x, y, yaw = track.start_pose
+    ax.annotate("", xy=(x + 0.9 * np.cos(yaw), y + 0.9 * np.sin(yaw)), xytext=(x, y),
+                arrowprops=dict(arrowstyle="-|>", color="k", lw=1.5))
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+
+
+def plot_deployment(out: Path, track: Track, best: LapProfile, reference: LapProfile, lap_times: list[float], title: str) -> list[Path]:
+    """Write trajectory.png, speed_profile.png, time_delta.png, lap_times.png into ``out``."""
+    paths = []
+    fig, ax = plt.subplots(figsize=(6.5, 6))
+    _track(ax, track)
+    sc = ax.scatter(best.x, best.y, c=best.v, s=5, cmap="plasma")
+    fig.colorbar(sc, ax=ax, label="speed [m/s]")
+    ax.set_title(f"{title}: fastest clean lap {best.t[-1]:.2f} s")
+    paths.append(out / "trajectory.png")
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.plot(reference.s, reference.v, color="tab:orange", label=reference.label)
+    ax.plot(best.s, best.v, color="tab:blue", label=best.label)
+    ax.set_xlabel("s [m]")
+    ax.set_ylabel("speed [m/s]")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    ax.set_title(f"{title}: speed profile")
+    paths.append(out / "speed_profile.png")
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    s = np.linspace(0.0, min(best.s[-1], reference.s[-1]), 400)
+    ax.plot(s, best.time_at(s) - reference.time_at(s), color="tab:blue")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("s [m]")
+    ax.set_ylabel(f"time delta vs {reference.label} [s]")
+    ax.grid(alpha=0.3)
+    ax.set_title(f"{title}: time delta (below 0 = ahead)")
+    paths.append(out / "time_delta.png")
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.hist(lap_times, bins=min(max(len(lap_times) // 2, 5), 30), color="tab:blue", edgecolor="k")
+    ax.set_xlabel("lap time [s]")
+    ax.set_ylabel("laps")
+    ax.set_title(f"{title}: clean lap times")
+    paths.append(out / "lap_times.png")
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return paths
