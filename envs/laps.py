@@ -75,7 +75,7 @@ class LapCounter:
         self._t_start = t_cross
         self._violations = 1 if self._outside else 0
         self._max_speed = speed
-        self._standing = False
+        self._standing = abs(speed) < 0.5  # a lap started from (near) standstill is not a flying lap
         return lap
 
     @property

@@ -1,6 +1,7 @@
 """Build the pipeline's objects (tires, track, car, controller) from the Hydra config."""
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Mapping
 
 from omegaconf import DictConfig, OmegaConf
@@ -10,6 +11,8 @@ from controllers.base import Controller
 from envs.car import Car
 from envs.sim import LidarConfig, SimCar, SimEffects, TireParams, VehicleParams
 from envs.tracks import Track, load_track
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 
 
 def _plain(cfg: Any) -> dict:

@@ -1,10 +1,12 @@
 # MAP, Model- and Acceleration-based Pursuit (controllers/map.py): PP's look-ahead point and speed
 # law, steering from the tire model's steady-state lateral-acceleration table.
+# Tuned with pipeline.tune (see BASELINES.md): fastest clean laps on c_track and y_track at the planned
+# speed profile (speed_scale <= 1), clean also at -10 % grip.
 name: map
 # null: the shipped table for the current tires preset (controllers/luts/<tires>.csv); or a CSV path,
 # e.g. one generated for your own tires: python -m controllers.map_lut --tires my_tires.yaml --out my_lut.csv
 lut: null
-lookahead_gain: 0.5   # PP's 0.6 works too; 0.5 halves MAP's lateral error at the same lap time
+lookahead_gain: 0.4
 lookahead_offset: -0.165
 lookahead_min: 0.8
 lookahead_max: 5.0
