@@ -9,6 +9,7 @@ from omegaconf import DictConfig, OmegaConf
 import controllers
 from controllers.base import Controller
 from envs.car import Car
+from envs.rl_env import Curricula, EventLog, RacingEnv, RLConfig
 from envs.sim import LidarConfig, SimCar, SimEffects, TireParams, VehicleParams
 from envs.tracks import Track, load_track
 
@@ -46,3 +47,27 @@ def make_car(env_cfg: Mapping, track: Track, tires: TireParams, seed: int = 0) -
 
 def make_controller(cfg: Mapping, track: Track, vehicle: VehicleParams, tires: TireParams) -> Controller:
     return controllers.make_controller(_plain(cfg), track, vehicle, tires.name)
+
+
+def make_rl_config(cfg: Mapping) -> RLConfig:
+    """RLConfig from the ``rl`` config node (tuples arrive as lists from YAML)."""
+    c = {k: tuple(v) if isinstance(v, list) else v for k, v in _plain(cfg).items()}
+    return RLConfig(**c)
+
+
+def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=None, curricula: Curricula | None = None) -> RacingEnv:
+    """The racing RL env of a full train/evaluate config: car, track, base and recovery controllers."""
+    c = _plain(cfg)
+    tires = make_tires(c["tires"])
+    track = make_track(c["track"], tires)
+    car = make_car(c["env"], track, tires, seed=seed)
+    vehicle = make_vehicle(c["env"])
+    rl = make_rl_config(c["rl"])
+    base = None if c["controller"]["name"] == "none" else make_controller(c["controller"], track, vehicle, tires)
+    if rl.mode == "residual" and base is None:
+        raise ValueError("controller=none has no base controller: use mode=e2e for end-to-end learning")
+    if c["controller"]["name"] == "mpc" and rl.mode == "residual":
+        raise ValueError("MPC is a reference controller, not a residual base (its constraints fight the residual); "
+                         "use controller=pp|map|ftg")
+    recovery = make_controller(c["recovery"], track, vehicle, tires) if rl.mode == "e2e" else base
+    return RacingEnv(car, track, base, recovery, rl, EventLog(events), gate, curricula)

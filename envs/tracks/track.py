@@ -62,6 +62,7 @@ class Track:
         self._check_boundaries(self.center.curvature(s_b))
         self.raceline = Raceline(ClosedCurve(raceline.xy, spacing=0.05), raceline.s, raceline.vx, raceline.ax)
         self.start_pose = self._start_pose()
+        self._boundaries_along_raceline()
 
     @property
     def length(self) -> float:
@@ -70,6 +71,28 @@ class Track:
 
     def contains(self, x: float, y: float) -> bool:
         return point_in_polygon(x, y, self.left) != point_in_polygon(x, y, self.right)
+
+    def _boundaries_along_raceline(self) -> None:
+        """Left/right boundary points abeam each raceline knot (through the centreline's normal)."""
+        curve = self.raceline.curve
+        s_c = np.array([self.center.project(x, y)[0] for x, y in curve.points])
+        period = self.center.length
+        s_b = np.arange(0.0, period, 0.1)
+        wl = np.interp(s_c, s_b, self.w_left, period=period)
+        wr = np.interp(s_c, s_b, self.w_right, period=period)
+        pos, nrm = self.center.position(s_c), self.center.normal(s_c)
+        self.left_along = np.vstack([pos + wl[:, None] * nrm, (pos + wl[:, None] * nrm)[:1]])
+        self.right_along = np.vstack([pos - wr[:, None] * nrm, (pos - wr[:, None] * nrm)[:1]])
+
+    def boundaries_at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Left and right boundary points (n, 2) abeam the raceline at arc lengths ``s``."""
+        curve = self.raceline.curve
+        u = np.mod(s, curve.length) / curve.spacing
+        i = np.minimum(u.astype(int), len(curve.points) - 1)
+        w = (u - i)[:, None]
+        left = (1 - w) * self.left_along[i] + w * self.left_along[i + 1]
+        right = (1 - w) * self.right_along[i] + w * self.right_along[i + 1]
+        return left, right
 
     def walls(self, offset: float = 0.0) -> list[np.ndarray]:
         """Boundary polylines (closed) as LiDAR walls, optionally pushed outward by ``offset``."""

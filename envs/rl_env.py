@@ -1,0 +1,273 @@
+"""The residual-RL racing environment of the paper over the ``Car`` port (gymnasium), with its state
+machine: on a terminal state the agent is switched off, the base (or recovery) controller drives
+back to the raceline without stopping, and the next ``reset()`` returns once the heading is
+realigned, so collection never pauses and recovery frames are never RL transitions.
+
+Action (normalised to [-1, 1]^2):
+- residual mode: u = u_base + u_RL, delta_RL in [-0.15, 0.15] rad, v_RL in [-0.5, 2] m/s, the latest
+  residual added to every 40 Hz base command;
+- E2E mode: delta in [-0.42, 0.42] rad, v in [0.5, alpha] with the speed curriculum alpha.
+Observation (fixed physical scales, see ``OBS_SCALES``): o_car = [v_x, v_y, yaw rate, d, delta_psi,
+delta_base, v_base, delta_RL_prev, v_RL_prev] (E2E drops delta_base and v_base), then J points of the
+raceline, the left and the right boundary over the horizon ahead, in the car frame (x, y each).
+Size 9 + 6 J = 129 in residual mode (the paper's "5 + 6J" miscounts its own nine car quantities),
+7 + 6 J = 127 in E2E mode.
+Reward: lambda * progress along the raceline since the last RL step, or -p on a terminal step.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import gymnasium as gym
+import numpy as np
+
+from controllers.base import MAX_SPEED, MAX_STEER, Controller
+from envs.car import Car, CarState
+from envs.monitor import RaceMonitor, Tick
+from envs.tracks.track import Track
+
+# Normalisation of o_car: physical scale of each quantity (a value of 1 = this much).
+OBS_SCALES = {"v_x": 10.0, "v_y": 2.0, "yaw_rate": 5.0, "d": 1.0, "dpsi": math.pi / 2,
+              "steer_base": MAX_STEER, "speed_base": MAX_SPEED}
+
+
+@dataclass(frozen=True)
+class RLConfig:
+    """Every number of the paper's method (its hyperparameter table) with the paper's default."""
+
+    mode: str = "residual"  # or "e2e"
+    rl_rate_hz: float = 10.0  # 10 Hz while training, 15 Hz while deploying
+    control_rate_hz: float = 40.0
+    steer_residual: float = 0.15
+    speed_residual: tuple[float, float] = (-0.5, 2.0)
+    e2e_steer: float = 0.42
+    e2e_speed_min: float = 0.5
+    e2e_alpha: tuple[float, float] = (1.0, 7.0)  # speed curriculum range
+    e2e_alpha_step: float = 0.5
+    e2e_clean_laps: int = 3  # consecutive clean laps per curriculum step
+    n_points: int = 20  # J
+    horizon: float = 6.0  # m
+    progress_gain: float = 10.0  # lambda
+    penalty: float = 10.0  # p
+    psi_filter: tuple[float, float] = (math.pi / 6, math.pi / 2)
+    psi_filter_step: float = 0.05  # epsilon
+    realign_heading: float = 0.2  # rad: the recovery hands back once |delta_psi| is below this ...
+    realign_offset: float = 0.4  # m: ... and the car is this close to the raceline, inside the track
+    max_recovery_time: float = 20.0  # s without realignment: the recovery gives up with an error
+
+    def __post_init__(self):
+        if self.mode not in ("residual", "e2e"):
+            raise ValueError(f"unknown RL mode {self.mode!r}; use 'residual' or 'e2e'")
+
+    @property
+    def obs_size(self) -> int:
+        return (9 if self.mode == "residual" else 7) + 6 * self.n_points
+
+
+class StepGate(Protocol):
+    """Hook of the acting process: back-pressure before each RL step and the agent on/off switch."""
+
+    def before_step(self) -> bool:
+        """Block while the trainer lags behind; return False when the agent must stay off."""
+
+
+@dataclass
+class Curricula:
+    """State that persists across episodes (and checkpoints): heading filter and E2E speed limit."""
+
+    psi_filter: float
+    alpha: float
+    clean_streak: int = 0
+    laps: int = 0
+    violations: int = 0
+
+    def as_dict(self) -> dict:
+        return dict(vars(self))
+
+
+class EventLog:
+    """Lap and violation events as CSV rows (written by the acting process, read by the main one)."""
+
+    FIELDS = ("wall_time", "sim_time", "env_step", "event", "lap_time", "clean", "max_speed", "psi_filter", "alpha")
+
+    def __init__(self, path: Path | None):
+        self.path = Path(path) if path else None
+        if self.path and not self.path.exists():
+            with open(self.path, "w", newline="") as f:
+                csv.writer(f).writerow(self.FIELDS)
+
+    def write(self, **row) -> None:
+        if self.path:
+            with open(self.path, "a", newline="") as f:
+                csv.writer(f).writerow([row.get(k, "") for k in self.FIELDS])
+
+
+@dataclass
+class StepStats:
+    progress: float = 0.0
+    violation: bool = False
+    heading: bool = False
+    laps: list = field(default_factory=list)
+
+
+class RacingEnv(gym.Env):
+    """Residual (or E2E) racing over any ``Car``: simulator or ROS car alike."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, car: Car, track: Track, base: Controller | None, recovery: Controller, cfg: RLConfig = RLConfig(),
+                 events: EventLog | None = None, gate: StepGate | None = None, curricula: Curricula | None = None):
+        if cfg.mode == "residual" and base is None:
+            raise ValueError("residual mode needs a base controller (controller=pp|map|ftg), or use mode=e2e")
+        self.car, self.track, self.base, self.recovery, self.cfg = car, track, base, recovery, cfg
+        self.events = events or EventLog(None)
+        self.gate = gate
+        self.curricula = curricula or Curricula(cfg.psi_filter[0], cfg.e2e_alpha[0])
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (cfg.obs_size,), np.float32)
+        self.monitor = RaceMonitor(car, track)
+        self.env_steps = 0
+        self._tick_dt = 1.0 / cfg.control_rate_hz
+        self._next_tick = car.now()
+        self._residual = (0.0, 0.0)  # the latest RL command (residual or E2E action), physical units
+        self._base_cmd = (0.0, 0.0)
+        self._tick: Tick | None = None
+        self._needs_recovery = False
+        self._offsets = cfg.horizon / cfg.n_points * np.arange(1, cfg.n_points + 1)
+
+    # --- action and observation -------------------------------------------------------------------
+    def command(self, action: np.ndarray) -> tuple[float, float]:
+        """Normalised action -> physical residual (residual mode) or command (E2E mode)."""
+        a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        c = self.cfg
+        if c.mode == "residual":
+            lo, hi = c.speed_residual
+            return c.steer_residual * a[0], lo + 0.5 * (a[1] + 1.0) * (hi - lo)
+        return c.e2e_steer * a[0], c.e2e_speed_min + 0.5 * (a[1] + 1.0) * (self.curricula.alpha - c.e2e_speed_min)
+
+    def observation(self, tick: Tick) -> np.ndarray:
+        st, c = tick.state, self.cfg
+        o = [st.v_x / OBS_SCALES["v_x"], st.v_y / OBS_SCALES["v_y"], st.yaw_rate / OBS_SCALES["yaw_rate"],
+             tick.d / OBS_SCALES["d"], tick.dpsi / OBS_SCALES["dpsi"]]
+        if c.mode == "residual":
+            o += [self._base_cmd[0] / OBS_SCALES["steer_base"], self._base_cmd[1] / OBS_SCALES["speed_base"],
+                  self._residual[0] / c.steer_residual, self._residual[1] / max(abs(v) for v in c.speed_residual)]
+        else:
+            o += [self._residual[0] / c.e2e_steer, self._residual[1] / c.e2e_alpha[1]]
+        s = tick.s + self._offsets
+        line = self.track.raceline.curve.position(s)
+        left, right = self.track.boundaries_at(s)
+        pts = np.concatenate([line, left, right])
+        cy, sy = math.cos(st.yaw), math.sin(st.yaw)
+        dx, dy = pts[:, 0] - st.x, pts[:, 1] - st.y
+        local = np.stack([cy * dx + sy * dy, -sy * dx + cy * dy], axis=1) / c.horizon
+        return np.concatenate([np.asarray(o), local.ravel()]).astype(np.float32)
+
+    # --- the 40 Hz loop ------------------------------------------------------------------------------
+    def _drive_until(self, t_end: float, controller: Controller | None, add_residual: bool, stats: StepStats) -> None:
+        """Tick the controller at 40 Hz up to ``t_end``, adding the residual to its commands."""
+        while self._next_tick <= t_end + 1e-9:
+            tick = self._observe(stats)
+            if controller is not None:
+                self._base_cmd = controller(tick.state, self.car.scan())
+            if self.cfg.mode == "e2e" and add_residual:
+                cmd = self._residual
+            elif add_residual:
+                cmd = (self._base_cmd[0] + self._residual[0], self._base_cmd[1] + self._residual[1])
+            else:
+                cmd = self._base_cmd
+            self.car.send(min(max(cmd[0], -MAX_STEER), MAX_STEER), min(max(cmd[1], 0.0), MAX_SPEED))
+            self._next_tick += self._tick_dt
+            self.car.advance_to(min(self._next_tick, t_end))
+        if self.car.now() < t_end - 1e-9:
+            self.car.advance_to(t_end)
+
+    def _observe(self, stats: StepStats) -> Tick:
+        prev = self._tick
+        tick = self.monitor.update()
+        if prev is not None:
+            L = self.track.length
+            stats.progress += (tick.s - prev.s + 0.5 * L) % L - 0.5 * L
+        stats.violation |= not tick.inside
+        stats.heading |= abs(tick.dpsi) > self.curricula.psi_filter
+        if tick.lap is not None:
+            stats.laps.append(tick.lap)
+            self._on_lap(tick)
+        self._tick = tick
+        return tick
+
+    def _on_lap(self, tick: Tick) -> None:
+        cur, c = self.curricula, self.cfg
+        lap = tick.lap
+        cur.laps += 1
+        cur.psi_filter = min(cur.psi_filter + c.psi_filter_step, c.psi_filter[1])
+        cur.clean_streak = cur.clean_streak + 1 if lap.clean else 0
+        if c.mode == "e2e" and cur.clean_streak >= c.e2e_clean_laps:
+            cur.alpha = min(cur.alpha + c.e2e_alpha_step, c.e2e_alpha[1])
+            cur.clean_streak = 0
+        self.events.write(wall_time=time.time(), sim_time=tick.state.t, env_step=self.env_steps, event="lap",
+                          lap_time=f"{lap.time:.4f}", clean=int(lap.clean and not lap.standing_start),
+                          max_speed=f"{lap.max_speed:.3f}", psi_filter=f"{cur.psi_filter:.4f}", alpha=cur.alpha)
+
+    # --- gymnasium API ---------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        stats = StepStats()
+        if self._tick is None:
+            self._observe(stats)
+        if self._needs_recovery:
+            self._recover(stats)
+        self._needs_recovery = False
+        self._residual = (0.0, 0.0)
+        return self.observation(self._tick), {}
+
+    def _recover(self, stats: StepStats) -> None:
+        """Base/recovery controller back to the raceline; the car keeps driving, no transitions."""
+        c = self.cfg
+        t0 = self.car.now()
+        controller = self.base if c.mode == "residual" else self.recovery
+        while True:
+            self._drive_until(self.car.now() + self._tick_dt, controller, add_residual=False, stats=stats)
+            t = self._tick
+            if t.inside and abs(t.dpsi) < c.realign_heading and abs(t.d) < c.realign_offset:
+                return
+            if self.car.now() - t0 > c.max_recovery_time:
+                raise RuntimeError(f"recovery did not realign the car within {c.max_recovery_time:.0f} s "
+                                   f"(d={t.d:.2f} m, dpsi={t.dpsi:.2f} rad): check the base controller")
+
+    def step(self, action):
+        enabled = self.gate.before_step() if self.gate is not None else True
+        self._residual = self.command(action) if enabled else (0.0, 0.0)
+        if self.cfg.mode == "residual":
+            controller, add = self.base, True
+        elif enabled:
+            controller, add = None, True  # E2E: the action is the command
+        else:
+            controller, add = self.recovery, False  # agent switched off: the recovery controller drives
+        stats = StepStats()
+        t_end = self.car.now() + 1.0 / self.cfg.rl_rate_hz
+        self._drive_until(t_end, controller, add_residual=add, stats=stats)
+        if self._tick.state.t < self.car.now():  # RL steps between base ticks (15 Hz): observe now
+            self._observe(stats)
+        self.env_steps += 1
+        terminated = stats.violation or stats.heading
+        cur = self.curricula
+        if stats.violation:
+            cur.violations += 1
+            cur.psi_filter = max(cur.psi_filter - self.cfg.psi_filter_step, self.cfg.psi_filter[0])
+            self.events.write(wall_time=time.time(), sim_time=self.car.now(), env_step=self.env_steps, event="violation",
+                              psi_filter=f"{cur.psi_filter:.4f}", alpha=cur.alpha)
+        reward = -self.cfg.penalty if terminated else self.cfg.progress_gain * stats.progress
+        self._needs_recovery = terminated
+        info = {"violation": stats.violation, "heading_filter": stats.heading and not stats.violation,
+                "laps": len(stats.laps), "psi_filter": cur.psi_filter, "alpha": cur.alpha, "agent": enabled}
+        return self.observation(self._tick), float(reward), bool(terminated), False, info
+
+    @property
+    def state(self) -> CarState:
+        return self._tick.state
