@@ -130,15 +130,19 @@ class RacingEnv(gym.Env):
         self.curricula = curricula or Curricula(cfg.psi_filter[0], cfg.e2e_alpha[0])
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (cfg.obs_size,), np.float32)
-        self.monitor = RaceMonitor(car, track)
         self.env_steps = 0
         self._tick_dt = 1.0 / cfg.control_rate_hz
-        self._next_tick = car.now()
+        self._offsets = cfg.horizon / cfg.n_points * np.arange(1, cfg.n_points + 1)
+        self._start_clock()
+
+    def _start_clock(self) -> None:
+        self.monitor = RaceMonitor(self.car, self.track)
+        self._next_tick = self.car.now()  # next 40 Hz base tick
+        self._t_step = self.car.now()  # the RL step schedule, kept exact (the car's clock may be quantised)
         self._residual = (0.0, 0.0)  # the latest RL command (residual or E2E action), physical units
         self._base_cmd = (0.0, 0.0)
         self._tick: Tick | None = None
         self._needs_recovery = False
-        self._offsets = cfg.horizon / cfg.n_points * np.arange(1, cfg.n_points + 1)
 
     # --- action and observation -------------------------------------------------------------------
     def command(self, action: np.ndarray) -> tuple[float, float]:
@@ -171,7 +175,7 @@ class RacingEnv(gym.Env):
     # --- the 40 Hz loop ------------------------------------------------------------------------------
     def _drive_until(self, t_end: float, controller: Controller | None, add_residual: bool, stats: StepStats) -> None:
         """Tick the controller at 40 Hz up to ``t_end``, adding the residual to its commands."""
-        while self._next_tick <= t_end + 1e-9:
+        while self._next_tick < t_end - 1e-9:
             tick = self._observe(stats)
             if controller is not None:
                 self._base_cmd = controller(tick.state, self.car.scan())
@@ -216,7 +220,19 @@ class RacingEnv(gym.Env):
 
     # --- gymnasium API ---------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode where the car is (after a recovery if the last one ended in a terminal).
+
+        An explicit ``seed`` on a simulated car restarts the world from the start line, seeded:
+        that is gymnasium's reproducibility contract; a real car cannot be teleported.
+        """
         super().reset(seed=seed)
+        if seed is not None and hasattr(self.car, "seed"):
+            self.car.seed(seed)
+            self.car.reset()
+            self._start_clock()
+            for c in (self.base, self.recovery):
+                if c is not None:
+                    c.reset()
         stats = StepStats()
         if self._tick is None:
             self._observe(stats)
@@ -250,8 +266,8 @@ class RacingEnv(gym.Env):
         else:
             controller, add = self.recovery, False  # agent switched off: the recovery controller drives
         stats = StepStats()
-        t_end = self.car.now() + 1.0 / self.cfg.rl_rate_hz
-        self._drive_until(t_end, controller, add_residual=add, stats=stats)
+        self._t_step = max(self._t_step + 1.0 / self.cfg.rl_rate_hz, self.car.now())
+        self._drive_until(self._t_step, controller, add_residual=add, stats=stats)
         if self._tick.state.t < self.car.now():  # RL steps between base ticks (15 Hz): observe now
             self._observe(stats)
         self.env_steps += 1

@@ -1,6 +1,7 @@
 """Build the pipeline's objects (tires, track, car, controller) from the Hydra config."""
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -63,9 +64,9 @@ def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=No
     car = make_car(c["env"], track, tires, seed=seed)
     vehicle = make_vehicle(c["env"])
     rl = make_rl_config(c["rl"])
+    if c["controller"]["name"] == "none":  # no base controller: end-to-end learning
+        rl = dataclasses.replace(rl, mode="e2e")
     base = None if c["controller"]["name"] == "none" else make_controller(c["controller"], track, vehicle, tires)
-    if rl.mode == "residual" and base is None:
-        raise ValueError("controller=none has no base controller: use mode=e2e for end-to-end learning")
     if c["controller"]["name"] == "mpc" and rl.mode == "residual":
         raise ValueError("MPC is a reference controller, not a residual base (its constraints fight the residual); "
                          "use controller=pp|map|ftg")

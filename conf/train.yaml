@@ -1,0 +1,77 @@
+# python -m pipeline.train: on-board residual SAC (the paper's method) on the configured car.
+defaults:
+  - _self_
+  - env: sim
+  - track: c_track
+  - tires: turbo
+  - controller: map
+  - mode: residual
+
+seed: 0
+minutes: 20.0          # training budget in minutes of driving (one 5000 mAh battery)
+realtime: false        # true: the simulator runs on the wall clock, exactly the on-car timing
+resume: null           # a run directory to continue (counters, buffer, curricula, networks, optimizers)
+checkpoint_every_min: 2.0   # of driving
+deploy: true           # run the deployment protocol on the trained policy afterwards
+baseline: true         # ... and on the base controller, for the comparison table
+
+rl:                    # the environment side of the paper's hyperparameter table (envs/rl_env.py RLConfig)
+  mode: residual
+  rl_rate_hz: 10.0
+  control_rate_hz: 40.0
+  steer_residual: 0.15
+  speed_residual: [-0.5, 2.0]
+  e2e_steer: 0.42
+  e2e_speed_min: 0.5
+  e2e_alpha: [1.0, 7.0]
+  e2e_alpha_step: 0.5
+  e2e_clean_laps: 3
+  n_points: 20         # J
+  horizon: 6.0         # m
+  progress_gain: 10.0  # lambda
+  penalty: 10.0        # p
+  psi_filter: [0.5235987755982988, 1.5707963267948966]   # [pi/6, pi/2]
+  psi_filter_step: 0.05
+  realign_heading: 0.2
+  realign_offset: 0.4
+  max_recovery_time: 20.0
+
+recovery:              # E2E only: drives back to the raceline after a terminal
+  name: pp
+  speed_scale: 0.5
+
+sac:                   # the learning side of the paper's hyperparameter table
+  lr: 3.0e-3
+  gamma: 0.96
+  batch_size: 256
+  buffer_size: 1000000
+  hidden: [256, 256]
+  activation: relu
+  tau: 0.005
+  alpha_init: 1.0
+  target_entropy: auto
+  warmup_frames: 256   # frames in the buffer before the first update
+
+algo:
+  async: true          # acting and training in separate processes (false: one loop, the ablation's "sync")
+  n_step: 3            # multi-step TD (1 = plain TD)
+  hdra: true
+  hdra_steps: 10       # N
+  utd: 3.2             # updates per env step in simulation (32 Hz training / 10 Hz acting)
+  sync_every_steps: 10 # weight sync period in env steps in simulation (1 s at 10 Hz)
+  sync_period_s: 1.0   # weight sync period on the wall clock (realtime / real car)
+  update_rate_hz: 32.0 # training rate on the wall clock (realtime / real car)
+  max_lead_steps: 20   # back-pressure: how far acting may run ahead of training (env steps)
+
+deploy_cfg:
+  rl_rate_hz: 15.0
+  clean_laps: 20
+  max_laps: 60
+  max_time: 3600.0
+
+logger: csv            # csv or tensorboard
+hydra:
+  run:
+    dir: runs/${controller.name}_${track.name}_${tires.name}_s${seed}/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

@@ -1,0 +1,203 @@
+"""The racing RL env: action composition, observation, reward, terminals, curricula, state machine."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from controllers import make_controller
+from controllers.base import Controller
+from envs.rl_env import Curricula, RacingEnv, RLConfig
+from envs.sim import SimCar, SimEffects, VehicleParams
+from envs.sim import dynamics as dyn
+
+VEH = VehicleParams()
+
+
+class Constant(Controller):
+    """A stub base controller with a fixed command."""
+
+    def __init__(self, steer: float, speed: float):
+        self.cmd = (steer, speed)
+
+    def compute(self, state, scan):
+        return self.cmd
+
+
+class RecordingCar(SimCar):
+    def send(self, steer, speed):
+        self.sent.append((steer, speed))
+        super().send(steer, speed)
+
+
+def make(c_track, turbo, base=None, cfg=RLConfig(), effects=SimEffects.none(), **kw):
+    car = RecordingCar(c_track, VEH, turbo, effects, lidar=None)
+    car.sent = []
+    base = base or make_controller({"name": "map"}, c_track, VEH, "turbo")
+    return RacingEnv(car, c_track, base, base, cfg, **kw), car
+
+
+def test_gymnasium_check_env(c_track, turbo):
+    env, _ = make(c_track, turbo, effects=SimEffects())
+    check_env(env, skip_render_check=True)
+
+
+def test_observation_layout_and_size(c_track, turbo):
+    env, car = make(c_track, turbo)
+    obs, _ = env.reset()
+    assert obs.shape == (129,) and obs.dtype == np.float32
+    env_e2e, _ = make(c_track, turbo, cfg=RLConfig(mode="e2e"))
+    assert env_e2e.reset()[0].shape == (127,)
+    # the first raceline point is 0.3 m straight ahead of a car on the raceline, in units of the 6 m horizon
+    line = obs[9:9 + 40].reshape(20, 2)
+    assert line[0] == pytest.approx([0.3 / 6.0, 0.0], abs=0.01)
+    assert line[-1, 0] == pytest.approx(1.0, abs=0.1)  # ~6 m ahead along the line
+    left, right = obs[49:89].reshape(20, 2), obs[89:129].reshape(20, 2)
+    assert np.all(left[:, 1] > line[:, 1]) and np.all(right[:, 1] < line[:, 1])
+
+
+def test_residual_is_added_to_every_base_command_within_bounds(c_track, turbo):
+    env, car = make(c_track, turbo, base=Constant(0.1, 3.0))
+    env.reset()
+    car.sent.clear()
+    env.step(np.array([1.0, 1.0]))  # the residual's upper bounds: +0.15 rad, +2 m/s
+    assert len(car.sent) == 4  # 40 Hz base ticks inside one 10 Hz RL step
+    assert all(s == pytest.approx((0.25, 5.0)) for s in car.sent)
+    car.sent.clear()
+    env.step(np.array([-1.0, -1.0]))
+    assert all(s == pytest.approx((-0.05, 2.5)) for s in car.sent)
+    car.sent.clear()
+    env.step(np.array([5.0, -7.0]))  # out-of-range actions are clipped to [-1, 1]
+    assert all(s == pytest.approx((0.25, 2.5)) for s in car.sent)
+    # the final command is clipped to the actuator limits
+    env2, car2 = make(c_track, turbo, base=Constant(0.4, 9.5))
+    env2.reset()
+    car2.sent.clear()
+    env2.step(np.array([1.0, 1.0]))
+    assert all(s == pytest.approx((0.4189, 10.0)) for s in car2.sent)
+
+
+def test_e2e_action_uses_the_speed_curriculum(c_track, turbo):
+    env, car = make(c_track, turbo, cfg=RLConfig(mode="e2e"))
+    env.reset()
+    assert env.command(np.array([1.0, 1.0])) == pytest.approx((0.42, 1.0))  # alpha starts at 1 m/s
+    assert env.command(np.array([-1.0, -1.0])) == pytest.approx((-0.42, 0.5))
+    env.curricula.alpha = 4.0
+    assert env.command(np.array([0.0, 0.0])) == pytest.approx((0.0, 2.25))
+
+
+def test_reward_is_lambda_times_progress(c_track, turbo):
+    env, car = make(c_track, turbo)
+    env.reset()
+    for _ in range(20):
+        s0 = env._tick.s
+        _, r, term, trunc, _ = env.step(np.zeros(2))
+        ds = (env._tick.s - s0) % c_track.length
+        assert not term and not trunc
+        assert r == pytest.approx(10.0 * ds, rel=1e-6)
+    assert r > 2.0  # moving: > 0.2 m per 100 ms
+
+
+def test_violation_is_terminal_with_penalty_then_recovery_starts_a_new_episode(c_track, turbo):
+    env, car = make(c_track, turbo)
+    env.reset()
+    for _ in range(15):
+        env.step(np.zeros(2))
+    # inject a violation: put the car 0.3 m beyond the left boundary abeam its position
+    st = car.truth()
+    left, _ = c_track.boundaries_at(np.array([env._tick.s]))
+    n = c_track.raceline.curve.normal(env._tick.s)
+    car.x[dyn.X], car.x[dyn.Y] = left[0] + 0.3 * n
+    assert not c_track.contains(*car.rear_axle(car.truth()))
+    psi0 = env.curricula.psi_filter = 0.8
+    _, r, term, _, info = env.step(np.zeros(2))
+    assert term and r == -10.0 and info["violation"]
+    assert env.curricula.psi_filter == pytest.approx(psi0 - 0.05)
+    steps, t0 = env.env_steps, car.now()
+    obs, _ = env.reset()  # the base controller drives back; no RL steps meanwhile
+    assert env.env_steps == steps
+    assert car.now() > t0 and car.truth().v_x > 0.5  # the car kept driving
+    assert env._tick.inside and abs(env._tick.dpsi) < 0.2 and abs(env._tick.d) < 0.4
+    assert st.v_x > 1.0
+
+
+def test_heading_filter_is_terminal_but_not_a_violation(c_track, turbo):
+    env, car = make(c_track, turbo)
+    env.reset()
+    for _ in range(10):
+        env.step(np.zeros(2))
+    car.x[dyn.PSI] += 0.7  # beyond pi/6 relative heading, still inside the track
+    psi0 = env.curricula.psi_filter
+    _, r, term, _, info = env.step(np.zeros(2))
+    assert term and r == -10.0 and info["heading_filter"] and not info["violation"]
+    assert env.curricula.psi_filter == psi0
+
+
+def test_curricula_widen_after_laps_and_clip(c_track, turbo):
+    cfg = RLConfig(mode="e2e")
+    env, car = make(c_track, turbo, cfg=cfg)
+    env.reset()
+    cur = env.curricula
+    lo, hi = cfg.psi_filter
+
+    class FakeLap:
+        clean, standing_start, time, max_speed = True, False, 10.0, 5.0
+
+    class FakeTick:
+        lap = FakeLap()
+        state = car.truth()
+
+    for k in range(1, 7):
+        env._on_lap(FakeTick())
+        assert cur.psi_filter == pytest.approx(min(lo + 0.05 * k, hi))
+    assert cur.alpha == pytest.approx(2.0)  # +0.5 after every three consecutive clean laps
+    FakeLap.clean = False
+    env._on_lap(FakeTick())
+    FakeLap.clean = True
+    env._on_lap(FakeTick())
+    env._on_lap(FakeTick())
+    assert cur.alpha == pytest.approx(2.0)  # the streak restarted after the dirty lap
+    for _ in range(100):
+        env._on_lap(FakeTick())
+    assert cur.psi_filter == pytest.approx(hi) and cur.alpha == pytest.approx(7.0)
+
+
+def test_curricula_persist_across_episodes(c_track, turbo):
+    cur = Curricula(psi_filter=1.0, alpha=3.0)
+    env, car = make(c_track, turbo, curricula=cur)
+    env.reset()
+    assert env.curricula is cur and env.curricula.psi_filter == 1.0
+
+
+def test_15hz_deployment_rate(c_track, turbo):
+    env, car = make(c_track, turbo, cfg=RLConfig(rl_rate_hz=15.0))
+    env.reset()
+    for _ in range(15):
+        env.step(np.zeros(2))
+    assert car.now() == pytest.approx(1.0, abs=1e-6)
+    assert len(car.sent) == 40  # the base controller still ticks at 40 Hz
+
+
+def test_residual_mode_needs_a_base_controller(c_track, turbo):
+    car = SimCar(c_track, lidar=None)
+    with pytest.raises(ValueError, match="residual mode needs a base controller"):
+        RacingEnv(car, c_track, None, Constant(0, 1), RLConfig())
+    with pytest.raises(ValueError, match="unknown RL mode 'foo'"):
+        RLConfig(mode="foo")
+
+
+def test_torchrl_env_specs():
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+    from torchrl.envs.utils import check_env_specs
+
+    from collectors.env_factory import make_env
+    from pipeline.factory import CONF_DIR
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = OmegaConf.to_container(compose("train"), resolve=True)
+    check_env_specs(make_env(cfg))
+    check_env_specs(make_env({**cfg, "controller": {"name": "none"}}))
+    assert math.isclose(cfg["rl"]["psi_filter"][0], math.pi / 6)
