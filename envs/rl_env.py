@@ -131,6 +131,7 @@ class RacingEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (cfg.obs_size,), np.float32)
         self.env_steps = 0
+        self.trace: list[tuple] | None = None  # set to [] to record every tick (deployment figures)
         self._tick_dt = 1.0 / cfg.control_rate_hz
         self._offsets = cfg.horizon / cfg.n_points * np.arange(1, cfg.n_points + 1)
         self._start_clock()
@@ -197,6 +198,9 @@ class RacingEnv(gym.Env):
         if prev is not None:
             L = self.track.length
             stats.progress += (tick.s - prev.s + 0.5 * L) % L - 0.5 * L
+        if self.trace is not None:
+            st = tick.state
+            self.trace.append((st.t, st.x, st.y, st.v_x, tick.s, tick.d, tick.inside, len(self.monitor.laps.laps)))
         stats.violation |= not tick.inside
         stats.heading |= abs(tick.dpsi) > self.curricula.psi_filter
         if tick.lap is not None:

@@ -114,3 +114,25 @@ def plot_deployment(out: Path, track: Track, best: LapProfile, reference: LapPro
     fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
     plt.close(fig)
     return paths
+
+
+def plot_training(out: Path, events: list[dict], title: str, baseline_best: float | None = None,
+                  baseline_label: str = "base controller") -> Path:
+    """Lap time of every clean training lap vs wall time, with the base controller's best lap (Fig. 3)."""
+    laps = [e for e in events if e["event"] == "lap" and e["clean"] == "1"]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    if laps:
+        t0 = float(events[0]["wall_time"])
+        ax.plot([(float(e["wall_time"]) - t0) / 60 for e in laps], [float(e["lap_time"]) for e in laps], "o-", ms=3,
+                color="tab:blue", label="clean training laps")
+    if baseline_best is not None:
+        ax.axhline(baseline_best, color="tab:orange", ls="--", label=f"{baseline_label} best lap {baseline_best:.2f} s")
+    ax.set_xlabel("wall time [min]")
+    ax.set_ylabel("lap time [s]")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title(title)
+    path = out / "lap_time_vs_wall_time.png"
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
