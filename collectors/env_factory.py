@@ -10,11 +10,23 @@ from typing import Any, Mapping
 import torch
 from torchrl.envs import GymWrapper
 
+from envs.rl_env import Curricula
 from pipeline.factory import make_rl_env
 
 
-def make_env(cfg: Mapping[str, Any], seed: int = 0, events: str | Path | None = None, gate=None, curricula=None):
-    """TorchRL env (GymWrapper over ``envs.rl_env.RacingEnv``) for a plain-dict train config."""
+def make_env(counters=None, *, cfg: Mapping[str, Any], seed: int = 0, run_dir: str | Path | None = None):
+    """TorchRL env (GymWrapper over ``envs.rl_env.RacingEnv``) for a plain-dict train config.
+
+    ``counters`` (``collectors.sync.SharedCounters``) gate every step: back-pressure and the agent
+    switch. With ``run_dir``, lap events go to ``events.csv`` and the curricula to ``curricula.json``
+    there (read back on resume).
+    """
     torch.set_num_threads(1)
-    env = make_rl_env(cfg, seed=seed, events=Path(events) if events else None, gate=gate, curricula=curricula)
+    events = curricula_file = curricula = None
+    if run_dir is not None:
+        run_dir = Path(run_dir)
+        events, curricula_file = run_dir / "events.csv", run_dir / "curricula.json"
+        if curricula_file.is_file():
+            curricula = Curricula.load(curricula_file)
+    env = make_rl_env(cfg, seed=seed, events=events, gate=counters, curricula=curricula, curricula_file=curricula_file)
     return GymWrapper(env, device="cpu")

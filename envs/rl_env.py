@@ -17,6 +17,7 @@ Reward: lambda * progress along the raceline since the last RL step, or -p on a 
 from __future__ import annotations
 
 import csv
+import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -70,10 +71,11 @@ class RLConfig:
 
 
 class StepGate(Protocol):
-    """Hook of the acting process: back-pressure before each RL step and the agent on/off switch."""
+    """Hook of the acting process (``collectors.sync.SharedCounters``): back-pressure before each
+    RL step, the step count, and the agent on/off switch."""
 
-    def before_step(self) -> bool:
-        """Block while the trainer lags behind; return False when the agent must stay off."""
+    def acting_step(self) -> int:
+        """Block while the trainer lags behind, count the step; 0 when the agent must stay off."""
 
 
 @dataclass
@@ -86,8 +88,14 @@ class Curricula:
     laps: int = 0
     violations: int = 0
 
-    def as_dict(self) -> dict:
-        return dict(vars(self))
+    def save(self, path: Path) -> None:
+        tmp = Path(path).with_suffix(".tmp")
+        tmp.write_text(json.dumps(vars(self)))
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: Path) -> "Curricula":
+        return cls(**json.loads(Path(path).read_text()))
 
 
 class EventLog:
@@ -121,13 +129,15 @@ class RacingEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, car: Car, track: Track, base: Controller | None, recovery: Controller, cfg: RLConfig = RLConfig(),
-                 events: EventLog | None = None, gate: StepGate | None = None, curricula: Curricula | None = None):
+                 events: EventLog | None = None, gate: StepGate | None = None, curricula: Curricula | None = None,
+                 curricula_file: Path | None = None):
         if cfg.mode == "residual" and base is None:
             raise ValueError("residual mode needs a base controller (controller=pp|map|ftg), or use mode=e2e")
         self.car, self.track, self.base, self.recovery, self.cfg = car, track, base, recovery, cfg
         self.events = events or EventLog(None)
         self.gate = gate
         self.curricula = curricula or Curricula(cfg.psi_filter[0], cfg.e2e_alpha[0])
+        self.curricula_file = curricula_file  # written at every change, so a checkpoint can include it
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (cfg.obs_size,), np.float32)
         self.env_steps = 0
@@ -221,6 +231,8 @@ class RacingEnv(gym.Env):
         self.events.write(wall_time=time.time(), sim_time=tick.state.t, env_step=self.env_steps, event="lap",
                           lap_time=f"{lap.time:.4f}", clean=int(lap.clean and not lap.standing_start),
                           max_speed=f"{lap.max_speed:.3f}", psi_filter=f"{cur.psi_filter:.4f}", alpha=cur.alpha)
+        if self.curricula_file:
+            cur.save(self.curricula_file)
 
     # --- gymnasium API ---------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -261,7 +273,7 @@ class RacingEnv(gym.Env):
                                    f"(d={t.d:.2f} m, dpsi={t.dpsi:.2f} rad): check the base controller")
 
     def step(self, action):
-        enabled = self.gate.before_step() if self.gate is not None else True
+        enabled = bool(self.gate.acting_step()) if self.gate is not None else True
         self._residual = self.command(action) if enabled else (0.0, 0.0)
         if self.cfg.mode == "residual":
             controller, add = self.base, True
@@ -282,6 +294,8 @@ class RacingEnv(gym.Env):
             cur.psi_filter = max(cur.psi_filter - self.cfg.psi_filter_step, self.cfg.psi_filter[0])
             self.events.write(wall_time=time.time(), sim_time=self.car.now(), env_step=self.env_steps, event="violation",
                               psi_filter=f"{cur.psi_filter:.4f}", alpha=cur.alpha)
+            if self.curricula_file:
+                cur.save(self.curricula_file)
         reward = -self.cfg.penalty if terminated else self.cfg.progress_gain * stats.progress
         self._needs_recovery = terminated
         info = {"violation": stats.violation, "heading_filter": stats.heading and not stats.violation,

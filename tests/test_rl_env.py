@@ -198,6 +198,6 @@ def test_torchrl_env_specs():
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = OmegaConf.to_container(compose("train"), resolve=True)
-    check_env_specs(make_env(cfg))
-    check_env_specs(make_env({**cfg, "controller": {"name": "none"}}))
+    check_env_specs(make_env(cfg=cfg))
+    check_env_specs(make_env(cfg={**cfg, "controller": {"name": "none"}}))
     assert math.isclose(cfg["rl"]["psi_filter"][0], math.pi / 6)
