@@ -14,12 +14,13 @@ from envs.rl_env import Curricula
 from pipeline.factory import make_rl_env
 
 
-def make_env(counters=None, *, cfg: Mapping[str, Any], seed: int = 0, run_dir: str | Path | None = None):
+def make_env(counters=None, *, cfg: Mapping[str, Any], seed: int = 0, run_dir: str | Path | None = None,
+             budget_s: float | None = None):
     """TorchRL env (GymWrapper over ``envs.rl_env.RacingEnv``) for a plain-dict train config.
 
     ``counters`` (``collectors.sync.SharedCounters``) gate every step: back-pressure and the agent
     switch. With ``run_dir``, lap events go to ``events.csv`` and the curricula to ``curricula.json``
-    there (read back on resume).
+    there (read back on resume). ``budget_s``: total driving time after which the env asks to stop.
     """
     torch.set_num_threads(1)
     events = curricula_file = curricula = None
@@ -28,5 +29,6 @@ def make_env(counters=None, *, cfg: Mapping[str, Any], seed: int = 0, run_dir: s
         events, curricula_file = run_dir / "events.csv", run_dir / "curricula.json"
         if curricula_file.is_file():
             curricula = Curricula.load(curricula_file)
-    env = make_rl_env(cfg, seed=seed, events=events, gate=counters, curricula=curricula, curricula_file=curricula_file)
+    env = make_rl_env(cfg, seed=seed, events=events, gate=counters, curricula=curricula, curricula_file=curricula_file,
+                      budget_s=budget_s)
     return GymWrapper(env, device="cpu")

@@ -87,6 +87,7 @@ class Curricula:
     clean_streak: int = 0
     laps: int = 0
     violations: int = 0
+    driven_s: float = 0.0  # driving time so far (RL steps and recoveries), across resumes
 
     def save(self, path: Path) -> None:
         tmp = Path(path).with_suffix(".tmp")
@@ -130,7 +131,7 @@ class RacingEnv(gym.Env):
 
     def __init__(self, car: Car, track: Track, base: Controller | None, recovery: Controller, cfg: RLConfig = RLConfig(),
                  events: EventLog | None = None, gate: StepGate | None = None, curricula: Curricula | None = None,
-                 curricula_file: Path | None = None):
+                 curricula_file: Path | None = None, budget_s: float | None = None):
         if cfg.mode == "residual" and base is None:
             raise ValueError("residual mode needs a base controller (controller=pp|map|ftg), or use mode=e2e")
         self.car, self.track, self.base, self.recovery, self.cfg = car, track, base, recovery, cfg
@@ -138,6 +139,7 @@ class RacingEnv(gym.Env):
         self.gate = gate
         self.curricula = curricula or Curricula(cfg.psi_filter[0], cfg.e2e_alpha[0])
         self.curricula_file = curricula_file  # written at every change, so a checkpoint can include it
+        self.budget_s = budget_s  # driving budget: past it, steps are truncated and the gate asked to stop
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (cfg.obs_size,), np.float32)
         self.env_steps = 0
@@ -264,7 +266,9 @@ class RacingEnv(gym.Env):
         t0 = self.car.now()
         controller = self.base if c.mode == "residual" else self.recovery
         while True:
+            t_prev = self.car.now()
             self._drive_until(self.car.now() + self._tick_dt, controller, add_residual=False, stats=stats)
+            self.curricula.driven_s += self.car.now() - t_prev
             t = self._tick
             if t.inside and abs(t.dpsi) < c.realign_heading and abs(t.d) < c.realign_offset:
                 return
@@ -282,11 +286,15 @@ class RacingEnv(gym.Env):
         else:
             controller, add = self.recovery, False  # agent switched off: the recovery controller drives
         stats = StepStats()
-        self._t_step = max(self._t_step + 1.0 / self.cfg.rl_rate_hz, self.car.now())
+        t_start = self.car.now()
+        if self.car.now() > self._t_step + self._tick_dt:  # a recovery drove on: restart the schedule
+            self._t_step = self.car.now()
+        self._t_step += 1.0 / self.cfg.rl_rate_hz
         self._drive_until(self._t_step, controller, add_residual=add, stats=stats)
         if self._tick.state.t < self.car.now():  # RL steps between base ticks (15 Hz): observe now
             self._observe(stats)
         self.env_steps += 1
+        self.curricula.driven_s += self.car.now() - t_start
         terminated = stats.violation or stats.heading
         cur = self.curricula
         if stats.violation:
@@ -298,9 +306,12 @@ class RacingEnv(gym.Env):
                 cur.save(self.curricula_file)
         reward = -self.cfg.penalty if terminated else self.cfg.progress_gain * stats.progress
         self._needs_recovery = terminated
+        truncated = self.budget_s is not None and self.curricula.driven_s >= self.budget_s
+        if truncated and hasattr(self.gate, "request_stop"):
+            self.gate.request_stop()
         info = {"violation": stats.violation, "heading_filter": stats.heading and not stats.violation,
                 "laps": len(stats.laps), "psi_filter": cur.psi_filter, "alpha": cur.alpha, "agent": enabled}
-        return self.observation(self._tick), float(reward), bool(terminated), False, info
+        return self.observation(self._tick), float(reward), bool(terminated), bool(truncated), info
 
     @property
     def state(self) -> CarState:

@@ -57,7 +57,7 @@ def make_rl_config(cfg: Mapping) -> RLConfig:
 
 
 def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=None, curricula: Curricula | None = None,
-                curricula_file: Path | None = None) -> RacingEnv:
+                curricula_file: Path | None = None, budget_s: float | None = None) -> RacingEnv:
     """The racing RL env of a full train/evaluate config: car, track, base and recovery controllers."""
     c = _plain(cfg)
     tires = make_tires(c["tires"])
@@ -72,4 +72,4 @@ def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=No
         raise ValueError("MPC is a reference controller, not a residual base (its constraints fight the residual); "
                          "use controller=pp|map|ftg")
     recovery = make_controller(c["recovery"], track, vehicle, tires) if rl.mode == "e2e" else base
-    return RacingEnv(car, track, base, recovery, rl, EventLog(events), gate, curricula, curricula_file)
+    return RacingEnv(car, track, base, recovery, rl, EventLog(events), gate, curricula, curricula_file, budget_s)
