@@ -5,6 +5,7 @@ from dataclasses import fields
 from typing import Any, Callable, Mapping
 
 from controllers.base import Controller
+from controllers.ftg import FTG, FTGParams, build_ftg
 from controllers.map import MAPController, build_map
 from controllers.pure_pursuit import PursuitParams, PurePursuit
 
@@ -22,7 +23,7 @@ def _pp(cfg, track, vehicle, tires_name) -> Controller:
 
 
 # Builders take (config, track, vehicle parameters, tire preset name).
-CONTROLLERS: dict[str, Callable[..., Controller]] = {"pp": _pp, "map": build_map}
+CONTROLLERS: dict[str, Callable[..., Controller]] = {"pp": _pp, "map": build_map, "ftg": build_ftg}
 
 
 def make_controller(cfg: Mapping[str, Any], track, vehicle, tires_name: str) -> Controller:
@@ -33,4 +34,4 @@ def make_controller(cfg: Mapping[str, Any], track, vehicle, tires_name: str) -> 
     return CONTROLLERS[name](cfg, track, vehicle, tires_name)
 
 
-__all__ = ["Controller", "CONTROLLERS", "make_controller", "MAPController", "PurePursuit", "PursuitParams"]
+__all__ = ["Controller", "CONTROLLERS", "make_controller", "FTG", "FTGParams", "MAPController", "PurePursuit", "PursuitParams"]

@@ -38,7 +38,20 @@ a residual policy can learn to use. Commands and results of the tuning:
 - MAP: `--grid speed_scale=1.0 lookahead_gain=0.3,0.4,0.5 lookahead_min=0.5,0.8` -> lookahead_gain 0.4, lookahead_min 0.8.
   Beyond the plan, MAP stays clean up to speed_scale ~1.07 in this simulator (9.40 s on C-track): its table is the
   simulator's own model, so unlike on a real car it tracks almost perfectly at the limit.
-- FTG: see `conf/controller/ftg.yaml` (tuned for clean laps with its speed tiers).
+- FTG: grids over `v_max`, `track_width`, `bubble_speed_gain`, `steer_rate_limit`, `safety_border_beams`,
+  `disparity_threshold` (3 seeds x 6 laps per track, finalists on 20 seeds and on 8 unseen generated tracks):
+  v_max 6.0 (6.25 is ~0.2 s faster but fails on 2 of 64 unseen-track runs), track_width 1.6, bubble_speed_gain 3.0,
+  steer_rate_limit 0.2; deepest point of the largest gap as the target. Still clean at -10 % grip
+  (`python -m pipeline.tune --controller ftg --mu-scales 0.9 1.0 --grid v_max=5.5,6.0`, Turbo and TPU).
+
+Reading: MAP is the fastest and most repeatable controller in every condition, PP is slower at the limit (its
+geometric steering ignores tire slip: it needs speed_scale 0.95 to stay clean), FTG is the least repeatable
+(σ ~0.05 s against a few ms) and the slowest on Turbo tires. On the C-track with TPU tires FTG comes within 0.05 s
+of MAP and beats PP: both pursuit controllers follow a speed profile planned at 85 % of the (lower) TPU grip, while
+FTG's speed tiers, tuned on Turbo where its reactions and not the grip limit it, need no planning margin and still
+stay clean there (also at -10 % grip). PP suffers most on TPU: the softer cornering curve means more slip than its
+no-slip geometry assumes. The paper measured FTG on Turbo tires only. The simulator's lap times are more repeatable
+than the real car's (MAP σ 0.06 s on the real car, a few ms here): its noise is only sensor and estimate noise.
 """
 
 
