@@ -29,6 +29,7 @@ speed option (``mode``); ``benchmarks/train.py --loss-options`` measures them si
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -146,9 +147,11 @@ class NStepSACLoss(SACLoss):
         x = obs
         n = len(layers)
         for i, (w, b) in enumerate(layers):
+            if i == n - 1:
+                x = x.to(w.dtype)
             x = F.linear(x, w, b)
             if i < n - 1:
-                x = F.relu(x)
+                x = x.relu_()
         loc, s = x.float().chunk(2, -1)
         scale = (F.softplus(s + self._sp_bias) + self._sp_min).clamp_min(self._scale_lb)
         eps = torch.empty_like(loc).normal_()  # same RNG use as torch.distributions.Normal.rsample
@@ -160,42 +163,63 @@ class NStepSACLoss(SACLoss):
         return act, logp
 
     @staticmethod
-    def _q(layers, x):
-        """x: [B, in] -> [E, B] with the E stacked Q-nets (one baddbmm per layer)."""
-        e = layers[0][0].shape[0]
-        x = x.unsqueeze(0).expand(e, *x.shape)
-        n = len(layers)
-        for i, (w, b) in enumerate(layers):
-            x = torch.baddbmm(b.unsqueeze(1), x, w.transpose(1, 2))
-            if i < n - 1:
-                x = F.relu(x)
-        return x.squeeze(-1).float()
+    def _q(layers, xt):
+        """xt: [in, B] (contiguous, feature-major input) -> [E, B] for the E stacked Q-nets.
 
-    def fast_loss(self, obs, action, reward, next_obs, terminated, steps):
+        Activations are kept feature-major ([E, features, B]) so that every weight enters its
+        matmul untransposed: the weight gradients then come out contiguous, which avoids a
+        strided bf16->fp32 copy plus an AccumulateGrad copy per layer (~0.5 ms/update here).
+        The first layer is one addmm for both nets ([E*out, in] @ [in, B]).
+        """
+        w, b = layers[0]
+        e, out, inp = w.shape
+        h = torch.addmm(b.reshape(e * out, 1), w.reshape(e * out, inp), xt).view(e, out, -1)
+        n = len(layers)
+        for i, (w, b) in enumerate(layers[1:], 1):
+            h = h.relu_()
+            if i == n - 1:
+                h = h.to(w.dtype)
+            h = torch.baddbmm(b.unsqueeze(-1), w, h)
+        return h.squeeze(1).float()
+
+    def fast_loss(self, obs, action, reward, next_obs, terminated, steps, compute_dtype=None):
         """Same value as ``SACLoss.forward`` on the corresponding TensorDict.
 
         obs [B, O], action [B, A], reward [B] or [B,1], next_obs [B, O], terminated [B] bool,
-        steps [B] (steps_to_next_obs; pass ones for 1-step data).
+        steps [B] (steps_to_next_obs; pass ones for 1-step data). ``compute_dtype=torch.bfloat16``
+        runs the matmuls in bf16 (each fp32 master tensor is cast once per call, gradients
+        flow back to the fp32 masters); everything after the last layer is fp32.
         Returns (total_loss, loss_actor, loss_qvalue, loss_alpha, alpha, entropy).
         """
         actor_l, q_l, qt_l = self._params()
+        if compute_dtype is not None:
+            # hidden layers in compute_dtype; the (tiny) output layers stay fp32 so Q-values and
+            # loc/scale are not rounded to bf16 (2^-8 relative: ~1 on a Q of 250).
+            cast = lambda layers: [(w.to(compute_dtype), b.to(compute_dtype))  # noqa: E731
+                                   for w, b in layers[:-1]] + [layers[-1]]
+            actor_l, q_l, qt_l = cast(actor_l), cast(q_l), cast(qt_l)
+            dt = compute_dtype
+        else:
+            dt = obs.dtype
+        obs_c, next_obs_c, action_c = obs.to(dt), next_obs.to(dt), action.to(dt)
         reward = reward.reshape(-1)
         terminated = terminated.reshape(-1)
         steps = steps.reshape(-1)
         alpha = self.log_alpha.detach().exp()
         # critic target (reference order: next-action sample first)
         with torch.no_grad():
-            a_next, logp_next = self._actor_sample(actor_l, next_obs)
-            q_next = self._q(qt_l, torch.cat([next_obs, a_next.to(next_obs.dtype)], -1))
+            a_next, logp_next = self._actor_sample(actor_l, next_obs_c)
+            q_next = self._q(qt_l, torch.cat([next_obs_c.t(), a_next.to(dt).t()]))
             v_next = (q_next - alpha * logp_next).min(0)[0]
             disc = torch.pow(self.nstep_gamma, steps.to(v_next.dtype))
             target = reward + disc * (~terminated).to(v_next.dtype) * v_next
-        q_pred = self._q(q_l, torch.cat([obs, action], -1))
+        obs_t = obs_c.t()
+        q_pred = self._q(q_l, torch.cat([obs_t, action_c.t()]))
         loss_q = (q_pred - target).pow(2).sum(0).mean()
         # actor (Q params detached, like SACLoss._cached_detached_qvalue_params)
-        a_new, logp = self._actor_sample(actor_l, obs)
+        a_new, logp = self._actor_sample(actor_l, obs_c)
         q_det = [(w.detach(), b.detach()) for w, b in q_l]
-        q_new = self._q(q_det, torch.cat([obs, a_new.to(obs.dtype)], -1)).min(0)[0]
+        q_new = self._q(q_det, torch.cat([obs_t, a_new.to(dt).t()])).min(0)[0]
         loss_actor = (alpha * logp - q_new).mean()
         logp_d = logp.detach()
         loss_alpha = (-self.log_alpha * (logp_d + self.target_entropy)).mean()
@@ -239,9 +263,10 @@ MODES = (
     "torchrl_bf16",       # torchrl_grouped under CPU bf16 autocast
     "torchrl_compile",    # torchrl_grouped with torch.compile(loss)
     "fast",               # fast_loss (fp32), one fused Adam, foreach soft update
-    "fast_bf16",          # fast with bf16 autocast (AMX matmuls), fp32 master weights
+    "fast_autocast",      # fast under CPU bf16 autocast
+    "fast_bf16",          # fast with explicit bf16 matmuls (AMX), fp32 master weights/optimizer
     "fast_compile",       # fast with torch.compile(fast_loss)
-    "fast_bf16_compile",  # fast_bf16 with torch.compile
+    "fast_bf16_compile",  # fast_bf16 with torch.compile(fast_loss)
 )
 
 
@@ -280,11 +305,16 @@ class SACUpdater:
             # one Adam over every trainable tensor; fused=True is the single-kernel CPU path
             self.optimizers = [torch.optim.Adam(actor_p + critic_p + alpha_p, lr=lr, fused=True)]
         self._params = actor_p + critic_p + alpha_p
-        self._tgt = list(loss.target_qvalue_network_params.values(True, True))
-        self._src = list(loss.qvalue_network_params.values(True, True))
-        self.bf16 = "bf16" in mode
+        keys = list(loss.qvalue_network_params.keys(True, True))
+        self._src = [loss.qvalue_network_params.get(k) for k in keys]
+        self._tgt = [loss.target_qvalue_network_params.get(k) for k in keys]
+        self.autocast = mode in ("torchrl_bf16", "fast_autocast")
         self.compile_s = 0.0
-        self._fn = loss.fast_loss if mode.startswith("fast") else loss
+        if mode.startswith("fast"):
+            dtype = torch.bfloat16 if "bf16" in mode else None
+            self._fn = functools.partial(loss.fast_loss, compute_dtype=dtype)
+        else:
+            self._fn = loss
         if "compile" in mode:
             self._fn = torch.compile(self._fn, dynamic=False)
             self._needs_warm = True
@@ -292,7 +322,7 @@ class SACUpdater:
             self._needs_warm = False
 
     def _autocast(self):
-        if self.bf16:
+        if self.autocast:
             return torch.autocast("cpu", dtype=torch.bfloat16)
         return contextlib.nullcontext()
 

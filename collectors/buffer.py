@@ -1,0 +1,211 @@
+"""The shared replay buffer: on-disk memmap storage, uniform sampling, write-side transforms.
+
+    rb = make_replay_buffer(size, run_dir / "buffer", make_write_transforms(hdra))
+
+* Storage: ``LazyMemmapStorage(size, scratch_dir=scratch_dir / "storage", shared_init=True)``.
+  The first write (in the acting process: the collector writes straight into the buffer)
+  creates the memmap files in the run directory; every other process maps the same files on
+  its first read (``shared_init``), so no data is copied between processes and what was
+  collected is on disk if any process dies. Length, cursor and write count are
+  ``mp.Value``s shared by every copy of the buffer.
+  Why ``shared_init``: a lazy storage that is not initialised cannot be sent to another
+  process ("Cowardly refusing ..."), and without ``shared_init`` the collector initialises it
+  in the main process by pushing a fake frame through ``extend`` -- i.e. through the
+  (stateful) write transforms, which would keep that fake frame in their hold-back state.
+* Sampling: ``RandomSampler`` (uniform, with replacement).
+* Write transforms run on ``extend`` (TorchRL: ``_inv_call``), in the *given list order*.
+  TorchRL's ``Compose`` runs inverse steps in reverse list order and passes ``None`` on to the
+  next step; :class:`WriteChain` runs them in list order and stops at the first step that
+  returns ``None`` or an empty batch (a hold-back transform that released nothing), which
+  ``ReplayBuffer.extend`` accepts (writes nothing). A :class:`DropKeys` step runs first
+  (``loc``/``scale``/``action_log_prob``: policy outputs that random warm-up frames lack, and
+  ``MultiStepTransform``'s ``torch.cat`` fails on mismatched keys).
+  The transforms keep their state in the one process that writes (the acting worker).
+* Checkpoints: :func:`save_buffer` / :func:`load_buffer` (``rb.dumps`` / ``rb.loads``). Saving
+  to ``scratch_dir`` itself is zero-copy (the data already is there; only metadata -- length,
+  cursor, write count -- is written), any other path gets a full copy.
+"""
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import torch
+from tensordict import LazyStackedTensorDict, TensorDictBase
+from torchrl.data import LazyMemmapStorage, ReplayBuffer
+from torchrl.data.replay_buffers.samplers import RandomSampler
+from torchrl.envs import Compose, MultiStepTransform, Transform
+
+POLICY_OUTPUT_KEYS = ("loc", "scale", "action_log_prob")
+
+
+class DropKeys(Transform):
+    """Write-side: drop keys (policy outputs) so every written frame has the same keys."""
+
+    def __init__(self, keys=POLICY_OUTPUT_KEYS):
+        super().__init__()
+        self.drop = tuple(keys)
+
+    def _inv_call(self, td: TensorDictBase) -> TensorDictBase:
+        return td.exclude(*self.drop)
+
+    def _call(self, td: TensorDictBase) -> TensorDictBase:
+        return td
+
+    forward = _call
+
+
+class HoldBackPassThrough(Transform):
+    """Placeholder for HDRA with its write-side behaviour: holds the last ``hold`` frames back.
+
+    Each write releases everything but the newest ``hold`` frames (in order) and returns
+    ``None`` when nothing can be released, like a transform that needs look-ahead. Values are
+    passed through unchanged. Data must be time-ordered along the last batch dim.
+    """
+
+    def __init__(self, hold: int = 2):
+        super().__init__()
+        self.hold = int(hold)
+        self._held = None
+
+    def _inv_call(self, td: TensorDictBase) -> TensorDictBase | None:
+        if td is None:
+            return None
+        cat = td if self._held is None else torch.cat([self._held, td], -1)
+        if cat.shape[-1] <= self.hold:
+            self._held = cat
+            return None
+        self._held = cat[..., cat.shape[-1] - self.hold:].clone() if self.hold else None
+        return cat[..., : cat.shape[-1] - self.hold]
+
+    def _call(self, td):
+        return td
+
+    forward = _call
+
+
+class WriteChain(Compose):
+    """Compose whose write (inverse) steps run in list order and stop on None/empty output."""
+
+    def _inv_call(self, td):
+        for t in self.transforms:
+            td = t._inv_call(td)
+            if td is None or td.numel() == 0:
+                return None
+        return td
+
+    def inv(self, td):
+        if isinstance(td, LazyStackedTensorDict):
+            # an in-process Collector can hand over a lazy stack (e.g. envs with non-tensor
+            # entries); slicing an empty range of one fails in tensordict 0.14: densify first
+            return self._inv_call(td.contiguous())
+        return self._inv_call(td.clone(False))
+
+
+def make_write_transforms(hdra: Transform | None = None, *, n_steps: int = 3,
+                          gamma: float = 0.96) -> list[Transform]:
+    """The default write chain: HDRA (or the hold-back placeholder) then n-step.
+
+    ``MultiStepTransform(done_keys=["done"])``: the n-step window is cut at ``("next","done")``
+    (never crosses an episode boundary) and ``("next","terminated"/"truncated")`` are taken
+    from the last step of the window, so the TD target does not bootstrap past a terminal
+    state. ``steps_to_next_obs`` = actual k <= n and ``gamma`` = gamma**k are written.
+    """
+    if hdra is None:
+        hdra = HoldBackPassThrough(hold=2)
+    return [hdra, MultiStepTransform(n_steps=n_steps, gamma=gamma, done_keys=["done"])]
+
+
+def make_replay_buffer(size: int, scratch_dir: Path | str, write_transforms: list[Transform],
+                       *, batch_size: int = 256, drop_keys=POLICY_OUTPUT_KEYS,
+                       existsok: bool = False) -> ReplayBuffer:
+    """Uniform replay buffer over a shared on-disk memmap storage (see module doc).
+
+    ``scratch_dir``: e.g. ``run_dir / "buffer"``; the memmap files go to ``scratch_dir/storage``.
+    ``existsok=True`` to reuse files already there (see :func:`load_buffer` for resuming).
+    """
+    scratch_dir = Path(scratch_dir).absolute()
+    scratch_dir.mkdir(parents=True, exist_ok=True)
+    storage = LazyMemmapStorage(int(size), scratch_dir=scratch_dir / "storage", shared_init=True,
+                                existsok=existsok, auto_cleanup=False)
+    steps = ([DropKeys(drop_keys)] if drop_keys else []) + list(write_transforms)
+    rb = ReplayBuffer(storage=storage, sampler=RandomSampler(), transform=WriteChain(*steps),
+                      batch_size=batch_size, shared=True)
+    rb._scratch_dir = scratch_dir
+    return rb
+
+
+def _ensure_attached(rb: ReplayBuffer) -> bool:
+    """Map the shared storage in this process if another process initialised it."""
+    st = rb.storage
+    if st.initialized:
+        return True
+    ev = getattr(st, "_init_event", None)
+    if ev is not None and ev.is_set():
+        st._wait_for_init()
+        return True
+    return False
+
+
+def buffer_ready(rb: ReplayBuffer, min_frames: int) -> bool:
+    return len(rb) >= min_frames and _ensure_attached(rb)
+
+
+def save_buffer(rb: ReplayBuffer, path: Path | str | None = None) -> Path:
+    """``rb.dumps(path)``; default path = the buffer's own scratch dir (zero-copy)."""
+    path = Path(path if path is not None else rb._scratch_dir).absolute()
+    if not _ensure_attached(rb):
+        raise RuntimeError("save_buffer: nothing was written to the buffer yet")
+    with warnings.catch_warnings():
+        # "last_cursor is None": only save *hooks* use it (none here); this process never wrote
+        warnings.filterwarnings("ignore", message="last_cursor is None")
+        rb.dumps(path)
+    return path
+
+
+def load_buffer(rb: ReplayBuffer, path: Path | str) -> ReplayBuffer:
+    """``rb.loads(path)`` into a buffer from :func:`make_replay_buffer` (before sharing it).
+
+    Loading from the buffer's own scratch dir maps the files in place (zero-copy resume).
+    """
+    rb.loads(Path(path).absolute())
+    ev = getattr(rb.storage, "_init_event", None)
+    if ev is not None and rb.storage.initialized:
+        ev.set()  # the storage exists now: other processes attach instead of initialising
+    return rb
+
+
+TRAIN_KEYS = ("observation", "action", ("next", "reward"), ("next", "observation"),
+              ("next", "terminated"), "steps_to_next_obs")
+
+
+class UniformBatchSampler:
+    """Uniform batches straight from the shared storage's tensors, for the training hot loop.
+
+    Same distribution as ``ReplayBuffer.sample`` with its ``RandomSampler`` (uniform with
+    replacement over ``len(rb)``), but it indexes the memmap leaves it needs directly and
+    skips the buffer's locks, collate and *read-side* transforms (all identity in the default
+    chain; use ``rb.sample()`` if a transform acts on sampling): ~0.1 ms instead of ~0.6 ms
+    for 256 transitions here. Returns the tensors of ``keys`` in order (default: the tuple
+    ``losses.nstep_sac.SACUpdater`` takes).
+    """
+
+    def __init__(self, rb: ReplayBuffer, batch_size: int = 256, keys=TRAIN_KEYS,
+                 generator: torch.Generator | None = None):
+        self.rb, self.batch_size, self.keys = rb, int(batch_size), tuple(keys)
+        self.generator = generator
+        self._leaves = None
+
+    def __call__(self) -> list[torch.Tensor]:
+        if self._leaves is None:
+            if not _ensure_attached(self.rb):
+                raise RuntimeError("UniformBatchSampler: the buffer holds no data yet")
+            st = self.rb.storage._storage
+            # 1-step data (no MultiStepTransform): steps_to_next_obs = 1
+            self._leaves = [st.get(k, None) for k in self.keys]
+            if any(t is None and k != "steps_to_next_obs" for t, k in zip(self._leaves, self.keys)):
+                raise KeyError(f"buffer lacks one of {self.keys}")
+            self._ones = torch.ones(self.batch_size, dtype=torch.int64)
+        n = len(self.rb.storage)
+        idx = torch.randint(n, (self.batch_size,), generator=self.generator)
+        return [self._ones if t is None else t[idx] for t in self._leaves]
