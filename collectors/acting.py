@@ -108,3 +108,10 @@ def stop_collector(collector: AsyncCollector, timeout: float = 10.0) -> None:
         if p.is_alive():
             p.kill()
             p.join(2.0)
+    # Shut the weight-sync schemes down now: left to their __del__ at interpreter exit, they put
+    # into a multiprocessing queue, which starts a feeder thread and hangs the finalising process.
+    for scheme in (getattr(collector, "_weight_sync_schemes", None) or {}).values():
+        try:
+            scheme.shutdown()
+        except Exception:  # noqa: BLE001 - best effort at shutdown
+            pass

@@ -61,7 +61,8 @@ class SharedCounters:
 
     def __init__(self, path: str | Path | None = None, *, utd: float = 3.2,
                  actor_max_lead: float = 10.0, trainer_max_lead: float = 32.0,
-                 backpressure: bool = True, timeout_s: float = 5.0, poll_s: float = 2e-3):
+                 backpressure: bool = True, timeout_s: float = 5.0, poll_s: float = 2e-3,
+                 warmup_steps: int = 0):
         n = _N_I64 + len(METRIC_NAMES)
         owner_tmp = path is None
         if path is None:
@@ -83,6 +84,7 @@ class SharedCounters:
         self.trainer_max_lead = float(trainer_max_lead)
         self.timeout_s = float(timeout_s)
         self.poll_s = float(poll_s)
+        self.warmup_steps = int(warmup_steps)  # before the first update the actor may lead by this
         self._warned = False
 
     def _map(self) -> None:
@@ -166,7 +168,12 @@ class SharedCounters:
 
         Waits for the trainer if back-pressure applies, counts the step and returns
         ``agent_enabled`` (0: drive with zero residual, i.e. the base controller only).
+        Once the run is stopping (the budget is spent) it holds the acting side until the
+        orchestrator shuts it down, so that no transitions are collected past the budget.
         """
+        t0 = time.monotonic()
+        while self.stop and time.monotonic() - t0 < self.timeout_s:
+            time.sleep(10 * self.poll_s)
         self.wait_for_trainer()
         self._i[_ENV_STEPS] += 1
         self._i[_ACTOR_BEAT_MS] = _now_ms()
@@ -174,8 +181,8 @@ class SharedCounters:
 
     def actor_lead(self) -> float:
         start = int(self._i[_TRAIN_START])
-        if start < 0:
-            return float("-inf")
+        if start < 0:  # warm-up: run freely up to warmup_steps, then wait for the trainer to start
+            return float(int(self._i[_ENV_STEPS]) - self.warmup_steps) if self.warmup_steps else float("-inf")
         done = int(self._i[_UPDATES]) - int(self._i[_TRAIN_START_UPDATES])
         return (int(self._i[_ENV_STEPS]) - start) - done / self.utd
 

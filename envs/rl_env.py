@@ -59,7 +59,9 @@ class RLConfig:
     psi_filter_step: float = 0.05  # epsilon
     realign_heading: float = 0.2  # rad: the recovery hands back once |delta_psi| is below this ...
     realign_offset: float = 0.4  # m: ... and the car is this close to the raceline, inside the track
-    max_recovery_time: float = 20.0  # s without realignment: the recovery gives up with an error
+    recovery_speed_max: float = 3.0  # m/s: the recovery drives back at most this fast
+    max_recovery_time: float = 20.0  # s without realignment: a simulated car is put back on the line,
+    #                                  a real one is stopped with an error (a person has to help)
 
     def __post_init__(self):
         if self.mode not in ("residual", "e2e"):
@@ -186,7 +188,8 @@ class RacingEnv(gym.Env):
         return np.concatenate([np.asarray(o), local.ravel()]).astype(np.float32)
 
     # --- the 40 Hz loop ------------------------------------------------------------------------------
-    def _drive_until(self, t_end: float, controller: Controller | None, add_residual: bool, stats: StepStats) -> None:
+    def _drive_until(self, t_end: float, controller: Controller | None, add_residual: bool, stats: StepStats,
+                     speed_cap: float = MAX_SPEED) -> None:
         """Tick the controller at 40 Hz up to ``t_end``, adding the residual to its commands."""
         while self._next_tick < t_end - 1e-9:
             tick = self._observe(stats)
@@ -197,7 +200,7 @@ class RacingEnv(gym.Env):
             elif add_residual:
                 cmd = (self._base_cmd[0] + self._residual[0], self._base_cmd[1] + self._residual[1])
             else:
-                cmd = self._base_cmd
+                cmd = (self._base_cmd[0], min(self._base_cmd[1], speed_cap))
             self.car.send(min(max(cmd[0], -MAX_STEER), MAX_STEER), min(max(cmd[1], 0.0), MAX_SPEED))
             self._next_tick += self._tick_dt
             self.car.advance_to(min(self._next_tick, t_end))
@@ -267,14 +270,32 @@ class RacingEnv(gym.Env):
         controller = self.base if c.mode == "residual" else self.recovery
         while True:
             t_prev = self.car.now()
-            self._drive_until(self.car.now() + self._tick_dt, controller, add_residual=False, stats=stats)
+            self._drive_until(self.car.now() + self._tick_dt, controller, add_residual=False, stats=stats,
+                              speed_cap=c.recovery_speed_max)
             self.curricula.driven_s += self.car.now() - t_prev
             t = self._tick
             if t.inside and abs(t.dpsi) < c.realign_heading and abs(t.d) < c.realign_offset:
                 return
             if self.car.now() - t0 > c.max_recovery_time:
-                raise RuntimeError(f"recovery did not realign the car within {c.max_recovery_time:.0f} s "
-                                   f"(d={t.d:.2f} m, dpsi={t.dpsi:.2f} rad): check the base controller")
+                self._recovery_failed(t)
+                return
+
+    def _recovery_failed(self, t: Tick) -> None:
+        """A simulated car that could not be driven back is put back on the raceline, standing;
+        a real car is stopped and the run ends with an error."""
+        msg = (f"recovery did not realign the car within {self.cfg.max_recovery_time:.0f} s "
+               f"(d={t.d:.2f} m, dpsi={t.dpsi:.2f} rad)")
+        if not hasattr(self.car, "place"):
+            self.car.stop()
+            raise RuntimeError(msg + ": the car was stopped")
+        x, y, yaw, _ = self.track.raceline.curve.at(t.s)
+        self.car.place((x, y, yaw), speed=0.0)
+        for ctrl in (self.base, self.recovery):
+            if ctrl is not None:
+                ctrl.reset()
+        self._observe(StepStats())
+        self.events.write(wall_time=time.time(), sim_time=self.car.now(), env_step=self.env_steps, event="replaced",
+                          psi_filter=f"{self.curricula.psi_filter:.4f}", alpha=self.curricula.alpha)
 
     def step(self, action):
         enabled = bool(self.gate.acting_step()) if self.gate is not None else True

@@ -76,7 +76,7 @@ class LearnerConfig:
     sync_every_env_steps: int = 10    # sim: push weights into the acting policy this often
     sync_period_s: float = 1.0        # realtime: push weights this often (wall clock)
     publish_every_updates: int = 8    # trainer -> SharedWeights
-    wait_timeout_s: float = 5.0
+    wait_timeout_s: float = 60.0       # a dead trainer is detected by the orchestrator, which lifts back-pressure
     trainer_hang_s: float = 120.0     # no trainer heartbeat this long -> treated as dead
     # bookkeeping
     metrics_every_updates: int = 100
@@ -333,7 +333,8 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig 
     counters = SharedCounters(run_dir / "control.bin", utd=cfg.utd,
                               actor_max_lead=cfg.actor_max_lead,
                               trainer_max_lead=cfg.trainer_max_lead,
-                              backpressure=not cfg.realtime, timeout_s=cfg.wait_timeout_s)
+                              backpressure=not cfg.realtime, timeout_s=cfg.wait_timeout_s,
+                              warmup_steps=max(cfg.warmup_frames, cfg.batch_size) + 32)
     if write_transforms is None:
         write_transforms = make_write_transforms(n_steps=cfg.n_steps, gamma=cfg.gamma)
     rb = make_replay_buffer(cfg.buffer_size, run_dir / "buffer", write_transforms,

@@ -201,3 +201,16 @@ def test_torchrl_env_specs():
     check_env_specs(make_env(cfg=cfg))
     check_env_specs(make_env(cfg={**cfg, "controller": {"name": "none"}}))
     assert math.isclose(cfg["rl"]["psi_filter"][0], math.pi / 6)
+
+
+def test_hopeless_recovery_puts_a_simulated_car_back_on_the_line(c_track, turbo):
+    """A car that cannot be driven back (here: a stub base that drives straight) is placed back."""
+    env, car = make(c_track, turbo, base=Constant(0.0, 2.0), cfg=RLConfig(max_recovery_time=2.0))
+    env.reset()
+    car.x[dyn.PSI] += 1.2  # heading filter terminal
+    _, r, term, _, _ = env.step(np.zeros(2))
+    assert term
+    t0 = car.now()
+    env.reset()
+    assert car.now() - t0 == pytest.approx(2.0, abs=0.1)  # tried for max_recovery_time, time went on
+    assert env._tick.inside and abs(env._tick.d) < 0.05 and abs(env._tick.dpsi) < 0.05

@@ -78,6 +78,14 @@ class SimCar(Car):
         self._estimate: CarState | None = None
         self._scan: Scan | None = None
 
+    def place(self, pose: tuple[float, float, float], speed: float = 0.0) -> None:
+        """Put the car at a pose (the simulator's stand-in for a person carrying it back); time goes on."""
+        self.x = dyn.new_state(*pose, speed)
+        self._cmd = (0.0, speed)
+        self._pending.clear()
+        self._estimate = None
+        self._scan = None
+
     def truth(self) -> CarState:
         x = self.x
         return CarState(self.now(), x[dyn.X], x[dyn.Y], x[dyn.PSI], x[dyn.VX], x[dyn.VY], x[dyn.R])
