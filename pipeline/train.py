@@ -29,6 +29,7 @@ from pipeline.deploy import deploy_policy, deterministic_policy
 from pipeline.evaluate import format_table, run_protocol, write_run
 from pipeline.factory import make_car, make_controller, make_rl_config, make_rl_env, make_tires, make_track, make_vehicle
 from pipeline.learner import LearnerConfig, load_checkpoint, run_async, run_sync
+from pipeline.monitoring import TrainingMonitor
 from pipeline.plots import LapProfile, plot_training
 from losses.nstep_sac import make_actor_critic
 
@@ -125,11 +126,16 @@ def main(cfg: DictConfig) -> None:
     ckpt = learner_dir / "checkpoint.pt"
     from collectors.env_factory import make_env
 
-    if cfg.algo["async"]:
-        train = run_async(make_env, learner_dir, cfg=lcfg, env_kwargs=env_kwargs, write_transforms=writes,
-                          resume_from=ckpt if cfg.resume and ckpt.is_file() else None, resume_buffer=bool(cfg.resume))
-    else:
-        train = run_sync(make_env, learner_dir, cfg=lcfg, env_kwargs=env_kwargs, write_transforms=writes)
+    monitor = TrainingMonitor(run_dir, budget_s, driven_before, logger=cfg.logger)
+    try:
+        if cfg.algo["async"]:
+            train = run_async(make_env, learner_dir, cfg=lcfg, env_kwargs=env_kwargs, write_transforms=writes,
+                              resume_from=ckpt if cfg.resume and ckpt.is_file() else None,
+                              resume_buffer=bool(cfg.resume), on_tick=monitor)
+        else:
+            train = run_sync(make_env, learner_dir, cfg=lcfg, env_kwargs=env_kwargs, write_transforms=writes)
+    finally:
+        monitor.close()
     driven = json.loads(curricula.read_text())["driven_s"] if curricula.is_file() else 0.0
     train_summary = {"minutes_driven": driven / 60.0, "env_steps": train["env_steps"], "updates": train["updates"],
                      "wall_s": time.time() - t0, "updates_per_s": train.get("updates_per_s"),

@@ -1,0 +1,48 @@
+"""End-to-end training through the Hydra entry point: learning on an easy setting, and resume."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import torch
+
+
+def train(*overrides, timeout=600):
+    out = subprocess.run([sys.executable, "-m", "pipeline.train", *overrides], capture_output=True, text=True,
+                         timeout=timeout)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    return out
+
+
+def test_short_training_learns_to_beat_a_slow_base_controller(tmp_path):
+    """Easy setting: PP at 60 % of the planned speed. Two minutes of driving are enough for the
+    residual policy to learn to add speed: its deployment laps are measurably faster than the base."""
+    train("controller=pp", "controller.speed_scale=0.6", "minutes=2", "deploy_cfg.clean_laps=3",
+          "deploy_cfg.max_laps=10", f"hydra.run.dir={tmp_path}")
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["train"]["updates"] > 1000 and s["train"]["env_steps"] > 500
+    assert 1.9 < s["train"]["minutes_driven"] < 2.3
+    assert s["baseline"]["complete"] and s["policy"]["laps_clean"] >= 1
+    assert s["policy"]["t_min"] < 0.95 * s["baseline"]["t_min"], (s["policy"], s["baseline"])
+    for png in ("lap_time_vs_wall_time.png", "deploy/trajectory.png", "deploy/time_delta.png", "deploy/lap_times.png"):
+        assert (tmp_path / png).is_file()
+
+
+def test_resume_continues_counters_buffer_and_curricula(tmp_path):
+    train("minutes=0.5", "deploy=false", "baseline=false", f"hydra.run.dir={tmp_path}")
+    first = torch.load(tmp_path / "learner" / "checkpoint.pt", weights_only=False)["counters"]
+    driven = json.loads((tmp_path / "curricula.json").read_text())["driven_s"]
+    buffer_len = json.loads((tmp_path / "learner" / "summary.json").read_text())["buffer_len"]
+    assert 29.0 < driven < 35.0 and buffer_len > 100
+    train(f"resume={tmp_path}", "minutes=0.5", "deploy=false", "baseline=false")
+    second = torch.load(tmp_path / "learner" / "checkpoint.pt", weights_only=False)["counters"]
+    assert second["env_steps"] > first["env_steps"] and second["updates"] > first["updates"]
+    assert 59.0 < json.loads((tmp_path / "curricula.json").read_text())["driven_s"] < 66.0
+    assert json.loads((tmp_path / "learner" / "summary.json").read_text())["buffer_len"] > buffer_len + 100
+
+
+def test_resume_of_a_directory_that_is_not_a_run_is_a_clear_error(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "pipeline.train", f"resume={tmp_path}"], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode != 0 and "is not a training run directory" in out.stdout + out.stderr
