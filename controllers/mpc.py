@@ -72,14 +72,16 @@ class MPCParams:
     tol: float = 1e-4
     acceptable_tol: float = 1e-2
     warm_start_duals: bool = True
+    retry_cold: bool = True  # after a failed warm start, one cold start in the same tick
 
 
 @dataclass
 class SolveStats:
     solves: int = 0
-    failures: int = 0  # not converged (or an exception): the shifted previous solution was used
-    times: list[float] = field(default_factory=list)  # wall seconds per solve
-    iterations: list[int] = field(default_factory=list)
+    failures: int = 0  # ticks without a converged solution: the shifted previous solution was used
+    cold_starts: int = 0  # IPOPT runs from a model roll-out (first tick, retries after a failed warm start)
+    times: list[float] = field(default_factory=list)  # wall seconds per tick (all IPOPT runs of the tick)
+    iterations: list[int] = field(default_factory=list)  # per IPOPT run
     statuses: dict[str, int] = field(default_factory=dict)
 
 
@@ -142,17 +144,27 @@ class MPCController(Controller):
         lbx[self._nX + self._nU:] = 0.0
         self._lbx, self._ubx = lbx, ubx
         self._lbg, self._ubg = np.array(lbg), np.array(ubg)
+        nlp = {"x": w, "f": J, "g": ca.vertcat(*g), "p": P}
         opts = {
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.max_iter": p.max_iter, "ipopt.tol": p.tol, "ipopt.acceptable_tol": p.acceptable_tol,
             "ipopt.acceptable_iter": 3, "ipopt.mu_strategy": "adaptive", "expand": True,
         }
+        # Cold starts (first tick, after a horizon of failures, retries) use IPOPT's own initial point
+        # handling; warm starts pass the previous primal and dual solution with minimal bound push.
+        self.cold_solver = ca.nlpsol("mpc_cold", "ipopt", nlp, opts)
+        self.solver = self.cold_solver
         if p.warm_start_duals:
             opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
                          "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.warm_start_slack_bound_push": 1e-6})
-        self.solver = ca.nlpsol("mpc", "ipopt", {"x": w, "f": J, "g": ca.vertcat(*g), "p": P}, opts)
+            self.solver = ca.nlpsol("mpc", "ipopt", nlp, opts)
 
-    def _pack(self, X: np.ndarray, U: np.ndarray, sig: np.ndarray) -> np.ndarray:
+    def _pack(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """Decision vector of a guess, with the smallest slacks that make its boundary constraints hold."""
+        ref, s, n = self.ref, X[S, 1:], X[1, 1:]
+        over = np.maximum(n - (np.interp(s, ref.s, ref.w_left) - self.margin),
+                          -n - (np.interp(s, ref.s, ref.w_right) - self.margin))
+        sig = np.maximum(over, 0.0) + 1e-3
         return np.concatenate([X.T.ravel(), U.T.ravel(), sig])
 
     def _unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -163,13 +175,18 @@ class MPCController(Controller):
 
     # --- warm start ---------------------------------------------------------------------------
     def _cold_guess(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The estimate held over the horizon, moving along s at its speed (at least 1 m/s)."""
-        Nh, dt = self.p.horizon, self.p.dt
-        X = np.repeat(x0[:, None], Nh + 1, axis=1)
-        X[S] = x0[S] + max(x0[VX], 1.0) * dt * np.arange(Nh + 1)
-        X[VX] = max(x0[VX], 0.0)
+        """A roll-out of the model from x0, straight wheels, accelerating towards the reference speed."""
+        Nh, p, veh = self.p.horizon, self.p, self.vehicle
+        v_ref = min(p.speed_scale * float(np.interp(x0[S], self.ref.s, self.ref.v_race)), veh.v_max)
         U = np.zeros((N_U, Nh))
-        U[DELTA] = self._u_prev[DELTA]
+        U[A] = np.clip(v_ref - x0[VX], veh.a_min, veh.a_max)  # reach the reference in about 1 s
+        X = np.empty((N_X, Nh + 1))
+        X[:, 0] = x0
+        for k in range(Nh):
+            X[:, k + 1] = np.array(self.F(X[:, k], U[:, k])).ravel()
+        if not np.all(np.isfinite(X)):  # e.g. a state where the Frenet frame is singular
+            X = np.repeat(x0[:, None], Nh + 1, axis=1)
+            X[S] = x0[S] + max(x0[VX], 1.0) * p.dt * np.arange(Nh + 1)
         return X, U
 
     def _shifted(self, shift: float) -> tuple[np.ndarray, np.ndarray]:
@@ -219,46 +236,60 @@ class MPCController(Controller):
         out = np.array(x).ravel()
         return out if np.all(np.isfinite(out)) else x0
 
-    def solve(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
-        """Solve from the Frenet state x0 (s in [0, L)); returns (X, U, converged). Never raises.
-
-        Warm start: the last converged solution shifted by the time since it was computed. If this
-        solve fails, that shifted solution is returned (and used for the command) instead.
-        """
-        period = 1.0 / self.rate_hz
-        self._age += 1
-        if self._X is not None and self._age * period < self.p.horizon * self.p.dt:
-            Xg, Ug = self._shifted(self._age * period)
-            Xg[S] += round((x0[S] - Xg[S, 0]) / self.ref.length) * self.ref.length  # across the seam
-        else:
-            Xg, Ug = self._cold_guess(x0)
-            self._lam_x = self._lam_g = None
-        Xg[:, 0] = x0
-        args = dict(x0=self._pack(Xg, Ug, np.zeros(self.p.horizon)), p=np.concatenate([x0, self._u_prev]),
+    def _attempt(self, solver, X: np.ndarray, U: np.ndarray, x0: np.ndarray, duals: bool):
+        """One IPOPT run from the guess (X, U); returns the solution vector or None. Never raises."""
+        args = dict(x0=self._pack(X, U), p=np.concatenate([x0, self._u_prev]),
                     lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg)
-        if self.p.warm_start_duals and self._lam_x is not None:
+        if duals:
             args.update(lam_x0=self._lam_x, lam_g0=self._lam_g)
-        t0 = time.perf_counter()
-        status, ok = "exception", False
+        status, w = "exception", None
         try:
-            sol = self.solver(**args)
-            stats = self.solver.stats()
+            sol = solver(**args)
+            stats = solver.stats()
             status = str(stats.get("return_status", "unknown"))
             self.stats.iterations.append(int(stats.get("iter_count", -1)))
             w = np.array(sol["x"]).ravel()
-            ok = status in ACCEPTED and bool(np.all(np.isfinite(w)))
+            if status in ACCEPTED and np.all(np.isfinite(w)):
+                self._lam_x, self._lam_g = np.array(sol["lam_x"]).ravel(), np.array(sol["lam_g"]).ravel()
+            else:
+                w = None
         except Exception:  # noqa: BLE001 - the 40 Hz loop must never die in the solver
-            pass
+            w = None
+        self.stats.statuses[status] = self.stats.statuses.get(status, 0) + 1
+        return w
+
+    def solve(self, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Solve from the Frenet state x0 (s in [0, L)); returns (X, U, converged). Never raises.
+
+        Warm start: the last converged solution shifted by the time since it was computed. If that
+        fails (and ``retry_cold``), one cold start from a model roll-out follows; if that fails too,
+        the shifted solution is returned (and used for the command). After a horizon without a
+        converged solution only cold starts are left.
+        """
+        period = 1.0 / self.rate_hz
+        self._age += 1
+        t0 = time.perf_counter()
+        w = None
+        warm = self._X is not None and self._age * period < self.p.horizon * self.p.dt
+        if warm:
+            Xg, Ug = self._shifted(self._age * period)
+            Xg[S] += round((x0[S] - Xg[S, 0]) / self.ref.length) * self.ref.length  # across the seam
+            Xg[:, 0] = x0
+            w = self._attempt(self.solver, Xg, Ug, x0, self.p.warm_start_duals and self._lam_x is not None)
+        if w is None and (not warm or self.p.retry_cold):
+            Xc, Uc = self._cold_guess(x0)
+            self.stats.cold_starts += 1
+            w = self._attempt(self.cold_solver, Xc, Uc, x0, False)
+            if not warm:
+                Xg, Ug = Xc, Uc
         st = self.stats
         st.times.append(time.perf_counter() - t0)
         st.solves += 1
-        st.statuses[status] = st.statuses.get(status, 0) + 1
-        if not ok:
+        if w is None:
             st.failures += 1
             return Xg, Ug, False
         X, U, _ = self._unpack(w)
         self._X, self._U, self._age = X, U, 0
-        self._lam_x, self._lam_g = np.array(sol["lam_x"]).ravel(), np.array(sol["lam_g"]).ravel()
         return X, U, True
 
     def compute(self, state: CarState, scan: Scan | None) -> tuple[float, float]:

@@ -328,6 +328,8 @@ class RacingEnv(gym.Env):
         reward = -self.cfg.penalty if terminated else self.cfg.progress_gain * stats.progress
         self._needs_recovery = terminated
         truncated = self.budget_s is not None and self.curricula.driven_s >= self.budget_s
+        if self.curricula_file and (truncated or self.env_steps % 50 == 0):
+            cur.save(self.curricula_file)
         if truncated and hasattr(self.gate, "request_stop"):
             self.gate.request_stop()
         info = {"violation": stats.violation, "heading_filter": stats.heading and not stats.violation,

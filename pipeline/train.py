@@ -95,7 +95,8 @@ def read_events(path: Path) -> list[dict]:
 
 @hydra.main(config_path="../conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    if cfg.resume:
+    resuming = bool(cfg.resume)
+    if resuming:
         run_dir = Path(cfg.resume).absolute()
         if not (run_dir / "config.yaml").is_file():
             raise SystemExit(f"resume: {run_dir} is not a training run directory (no config.yaml)")
@@ -130,8 +131,8 @@ def main(cfg: DictConfig) -> None:
     try:
         if cfg.algo["async"]:
             train = run_async(make_env, learner_dir, cfg=lcfg, env_kwargs=env_kwargs, write_transforms=writes,
-                              resume_from=ckpt if cfg.resume and ckpt.is_file() else None,
-                              resume_buffer=bool(cfg.resume), on_tick=monitor)
+                              resume_from=ckpt if resuming and ckpt.is_file() else None,
+                              resume_buffer=resuming, on_tick=monitor)
         else:
             train = run_sync(make_env, learner_dir, cfg=lcfg, env_kwargs=env_kwargs, write_transforms=writes)
     finally:

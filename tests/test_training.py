@@ -6,6 +6,10 @@ import subprocess
 import sys
 
 import torch
+from omegaconf import OmegaConf
+
+from losses.nstep_sac import make_actor_critic
+from pipeline.train import deploy_trained
 
 
 def train(*overrides, timeout=600):
@@ -16,21 +20,33 @@ def train(*overrides, timeout=600):
 
 
 def test_short_training_learns_to_beat_a_slow_base_controller(tmp_path):
-    """Easy setting: PP at 60 % of the planned speed. Two minutes of driving are enough for the
-    residual policy to learn to add speed: its deployment laps are measurably faster than the base."""
-    train("controller=pp", "controller.speed_scale=0.6", "minutes=2", "deploy_cfg.clean_laps=3",
-          "deploy_cfg.max_laps=10", f"hydra.run.dir={tmp_path}")
+    """Easy setting: PP at 60 % of the planned speed, a small steering residual. Two minutes of
+    driving are enough for the residual policy to learn to add speed where it can: its deployment
+    laps are clean and much faster than the base controller's and than the untrained policy's."""
+    overrides = ["controller=pp", "controller.speed_scale=0.6", "rl.steer_residual=0.05", "minutes=2",
+                 "deploy_cfg.clean_laps=3", "deploy_cfg.max_laps=10"]
+    train(*overrides, f"hydra.run.dir={tmp_path}")
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["train"]["updates"] > 1000 and s["train"]["env_steps"] > 500
     assert 1.9 < s["train"]["minutes_driven"] < 2.3
-    assert s["baseline"]["complete"] and s["policy"]["laps_clean"] >= 1
-    assert s["policy"]["t_min"] < 0.95 * s["baseline"]["t_min"], (s["policy"], s["baseline"])
+    assert s["baseline"]["complete"] and s["policy"]["complete"]
+    assert s["policy"]["t_mean"] < 0.9 * s["baseline"]["t_mean"], (s["policy"], s["baseline"])
     for png in ("lap_time_vs_wall_time.png", "deploy/trajectory.png", "deploy/time_delta.png", "deploy/lap_times.png"):
         assert (tmp_path / png).is_file()
+    # the same deployment with the untrained policy (its initial weights) is clearly slower
+    cfg = OmegaConf.to_container(OmegaConf.load(tmp_path / "config.yaml"), resolve=True)
+    torch.manual_seed(cfg["seed"])
+    actor, _ = make_actor_critic(129, 2, tuple(cfg["sac"]["hidden"]))
+    untrained = tmp_path / "untrained"
+    untrained.mkdir()
+    torch.save({"actor": actor.state_dict()}, untrained / "checkpoint.pt")
+    before = deploy_trained(cfg, untrained, untrained / "checkpoint.pt", None)
+    assert not before["complete"] or s["policy"]["t_mean"] < 0.97 * before["t_mean"], (s["policy"], before)
 
 
 def test_resume_continues_counters_buffer_and_curricula(tmp_path):
-    train("minutes=0.5", "deploy=false", "baseline=false", f"hydra.run.dir={tmp_path}")
+    train("minutes=0.5", "deploy=false", "baseline=false", "sac.warmup_frames=64", "sac.batch_size=64",
+          f"hydra.run.dir={tmp_path}")
     first = torch.load(tmp_path / "learner" / "checkpoint.pt", weights_only=False)["counters"]
     driven = json.loads((tmp_path / "curricula.json").read_text())["driven_s"]
     buffer_len = json.loads((tmp_path / "learner" / "summary.json").read_text())["buffer_len"]

@@ -24,3 +24,4 @@ max_iter: 30
 tol: 1.0e-4
 acceptable_tol: 1.0e-2
 warm_start_duals: true
+retry_cold: true         # after a failed warm start, one cold start in the same tick
