@@ -1,7 +1,7 @@
 """Async-SAC training speed: updates/s, env steps/s and UTD while acting and training run.
 
-    python -m benchmarks.train --json                       # run_async, toy env, 30 s
-    python -m benchmarks.train --json --env envs.rl_env:make_sim_env
+    python -m benchmarks.train --json                       # run_async, the racing env (default train config), 30 s
+    python -m benchmarks.train --json --env tests.test_async_plumbing:make_toy_env
     python -m benchmarks.train --json --mode sync           # the one-process ablation
     python -m benchmarks.train --json --realtime            # no back-pressure
     python -m benchmarks.train --loss-options [--json]      # SAC update speed options side by side
@@ -29,8 +29,7 @@ os.environ.setdefault("RL_WARNINGS", "False")
 
 import torch  # noqa: E402
 
-# switch to "envs.rl_env:make_sim_env" once the real env exists
-DEFAULT_ENV = "tests.test_async_plumbing:make_toy_env"
+DEFAULT_ENV = "collectors.env_factory:make_env"  # the racing env of conf/train.yaml
 
 
 def resolve(dotted: str):
@@ -164,8 +163,16 @@ def main(argv=None) -> None:
                 print(f"{m:20s} {r['updates_per_s']:10.1f} {str(r['rates']):>24s} "
                       f"{r['first_step_s']:10.2f} {r['rel_diff_vs_sacloss']:9.1e}")
         return
-    out = run(args.env, args.seconds, args.mode, args.realtime, args.loss_mode,
-              json.loads(args.env_kwargs), args.run_dir, args.warmup)
+    env_kwargs = json.loads(args.env_kwargs)
+    if args.env == DEFAULT_ENV and "cfg" not in env_kwargs:
+        from hydra import compose, initialize_config_dir
+        from omegaconf import OmegaConf
+
+        from pipeline.factory import CONF_DIR
+
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            env_kwargs["cfg"] = OmegaConf.to_container(compose("train"), resolve=True)
+    out = run(args.env, args.seconds, args.mode, args.realtime, args.loss_mode, env_kwargs, args.run_dir, args.warmup)
     if args.json:
         print(json.dumps(out))
     else:
