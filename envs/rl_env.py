@@ -28,7 +28,7 @@ import gymnasium as gym
 import numpy as np
 
 from controllers.base import MAX_SPEED, MAX_STEER, Controller
-from envs.car import Car, CarState
+from envs.car import Car
 from envs.monitor import RaceMonitor, Tick
 from envs.tracks.track import Track
 
@@ -335,7 +335,3 @@ class RacingEnv(gym.Env):
         info = {"violation": stats.violation, "heading_filter": stats.heading and not stats.violation,
                 "laps": len(stats.laps), "psi_filter": cur.psi_filter, "alpha": cur.alpha, "agent": enabled}
         return self.observation(self._tick), float(reward), bool(terminated), bool(truncated), info
-
-    @property
-    def state(self) -> CarState:
-        return self._tick.state
