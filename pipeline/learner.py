@@ -155,6 +155,15 @@ class _MetricsCSV:
         self._f.close()
 
 
+def make_sampler(rb, cfg: "LearnerConfig", fast: bool) -> Callable[[], Any]:
+    """Batch source of the update: raw tensors for the fused update, TensorDicts for SACLoss."""
+    if fast and cfg.fast_sample:
+        return UniformBatchSampler(rb, cfg.batch_size)
+    if fast:
+        return lambda: batch_tensors(rb.sample())
+    return rb.sample
+
+
 def train_loop(rb, counters: SharedCounters, weights: SharedWeights, cfg: LearnerConfig,
                run_dir: Path, resume_from: Path | None = None) -> dict:
     """The training process body (also callable in-process for debugging)."""
@@ -179,12 +188,7 @@ def train_loop(rb, counters: SharedCounters, weights: SharedWeights, cfg: Learne
         counters.trainer_beat()
         time.sleep(0.01)
     counters.mark_train_start()
-    if fast and cfg.fast_sample:
-        sample = UniformBatchSampler(rb, cfg.batch_size)
-    elif fast:
-        sample = lambda: batch_tensors(rb.sample())  # noqa: E731
-    else:
-        sample = rb.sample
+    sample = make_sampler(rb, cfg, fast)
 
     n = 0
     t_window, n_window = time.perf_counter(), 0
@@ -489,12 +493,7 @@ def run_sync(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig |
                           auto_register_policy_transforms=False)
     fast = cfg.loss_mode.startswith("fast")
     metrics = _MetricsCSV(run_dir / "train_metrics.csv")
-    if fast and cfg.fast_sample:
-        sample = UniformBatchSampler(rb, cfg.batch_size)
-    elif fast:
-        sample = lambda: batch_tensors(rb.sample())  # noqa: E731
-    else:
-        sample = rb.sample
+    sample = make_sampler(rb, cfg, fast)
     credit, out = 0.0, None
     samples = RunState(counters, collector, None, None, run_dir, time.monotonic())
     t_start = time.monotonic()
