@@ -54,6 +54,7 @@ def main() -> None:
     ap.add_argument("--out", default="RESULTS.md")
     ap.add_argument("--title", default="Results")
     ap.add_argument("--command", default="", help="the command that produced the runs, recorded in the file")
+    ap.add_argument("--reading", default=None, help="a Markdown file with the reading of the numbers, appended")
     args = ap.parse_args()
     runs = load_runs(args.runs)
     if not runs:
@@ -64,6 +65,17 @@ def main() -> None:
         text += ["", f"Runs produced by: `{args.command}`"]
     text += ["", "Δt_μ: change of the mean deployment lap time of the learned policy against its base controller "
              "(negative = faster). T: minutes of driving in training.", "", table(runs), ""]
+    groups: dict[tuple, list[float]] = {}
+    for r in runs:
+        d = improvement(r)
+        if d is not None:
+            groups.setdefault((r["controller"], r["track"], r["tires"]), []).append(d)
+    text += ["| base | track | tires | runs | mean Δt_μ | worst Δt_μ |", "|---|---|---|---|---|---|"]
+    for (c, tr, ti), ds in sorted(groups.items()):
+        text.append(f"| {c} | {tr} | {ti} | {len(ds)} | {sum(ds) / len(ds):+.1f} % | {max(ds):+.1f} % |")
+    if args.reading:
+        text += ["", Path(args.reading).read_text().strip()]
+    text.append("")
     Path(args.out).write_text("\n".join(text))
     print("\n".join(text))
 
