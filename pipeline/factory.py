@@ -37,13 +37,15 @@ def make_vehicle(env_cfg: Mapping) -> VehicleParams:
     return VehicleParams.from_mapping(_plain(env_cfg).get("vehicle"))
 
 
-def make_car(env_cfg: Mapping, track: Track, tires: TireParams, seed: int = 0) -> Car:
+def make_car(env_cfg: Mapping, track: Track, tires: TireParams, seed: int = 0, realtime: bool = False) -> Car:
+    """The car of ``env_cfg``; ``realtime`` runs the simulator on the wall clock (the car's exact timing)."""
     c = _plain(env_cfg)
     if c.get("name", "sim") != "sim":
         raise ValueError(f"env={c.get('name')!r} is not available yet; use env=sim")
     lidar = c.get("lidar")
     return SimCar(track, VehicleParams.from_mapping(c.get("vehicle")), tires, SimEffects.from_mapping(c.get("effects")),
-                  LidarConfig(**lidar) if lidar is not None else None, dt=float(c.get("dt", 0.005)), seed=seed)
+                  LidarConfig(**lidar) if lidar is not None else None, dt=float(c.get("dt", 0.005)), seed=seed,
+                  realtime=realtime)
 
 
 def make_controller(cfg: Mapping, track: Track, vehicle: VehicleParams, tires: TireParams) -> Controller:
@@ -62,7 +64,7 @@ def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=No
     c = _plain(cfg)
     tires = make_tires(c["tires"])
     track = make_track(c["track"], tires)
-    car = make_car(c["env"], track, tires, seed=seed)
+    car = make_car(c["env"], track, tires, seed=seed, realtime=bool(c.get("realtime", False)))
     vehicle = make_vehicle(c["env"])
     rl = make_rl_config(c["rl"])
     if c["controller"]["name"] == "none":  # no base controller: end-to-end learning

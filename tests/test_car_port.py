@@ -105,3 +105,14 @@ def test_lap_counter_seam_backwards_and_violations():
     assert done[0].time == pytest.approx(10.2 - 0.15, abs=1e-6)  # line again at t = 0.4 + 9.8 s, reversing included
     assert done[0].violations == 2 and not done[0].clean  # two separate excursions
     assert done[1].clean and done[1].time == pytest.approx(10.0, abs=1e-6)
+
+
+def test_realtime_simulator_follows_the_wall_clock(c_track):
+    import time
+
+    car = SimCar(c_track, lidar=None, realtime=True)
+    t0 = time.monotonic()
+    car.send(0.0, 1.0)
+    for k in range(1, 9):
+        car.advance_to(0.025 * k)
+    assert time.monotonic() - t0 == pytest.approx(0.2, abs=0.05)

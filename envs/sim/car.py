@@ -3,6 +3,7 @@ of a real F1TENTH car (actuation delay, servo lag, state-estimate noise, LiDAR n
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from dataclasses import dataclass
 from typing import Any, Mapping
@@ -44,13 +45,15 @@ class SimCar(Car):
 
     def __init__(self, track: Track, vehicle: VehicleParams = VehicleParams(), tires: TireParams | None = None,
                  effects: SimEffects = SimEffects(), lidar: LidarConfig | None = LidarConfig(), dt: float = 0.005,
-                 seed: int = 0):
+                 seed: int = 0, realtime: bool = False):
         self.track = track
         self.vehicle = vehicle
         self.tires = tires or load_tires("turbo")
         self.effects = effects
         self.dt = dt
         self.rear_axle_offset = vehicle.l_r
+        self.realtime = realtime  # advance_to also waits for the wall clock, as a real car does
+        self._wall0 = time.monotonic()
         self.lidar = Lidar(track.walls(lidar.wall_offset), lidar) if lidar is not None else None
         self.seed(seed)
         self._scan_buf = np.empty(lidar.n_beams) if lidar is not None else None
@@ -129,6 +132,10 @@ class SimCar(Car):
             self._pending.append((self.k + self.delay_steps, *cmd))
 
     def advance_to(self, t: float) -> None:
+        if self.realtime:
+            wait = self._wall0 + t - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
         k_end = int(round(t / self.dt))
         while self.k < k_end:
             while self._pending and self._pending[0][0] <= self.k:
