@@ -14,13 +14,13 @@ import os
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import json
+import time
+from pathlib import Path
 
-import numpy as np  # noqa: E402
-import yaml  # noqa: E402
+import numpy as np
+import yaml
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "controller" / "mpc.yaml"
 
@@ -61,7 +61,7 @@ def main() -> None:
         "track": track.name, "tires": tires.name, "horizon": ctrl.p.horizon, "dt": ctrl.p.dt,
         "affinity": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
         "build_s": round(build_s, 3), "wall_s": round(wall, 2),
-        "laps": [{"time": round(lap.time, 3), "violations": lap.violations, "standing_start": lap.standing_start}
+        "laps": [{"time": round(lap.time, 3), "violations": int(lap.violations), "standing_start": bool(lap.standing_start)}
                  for lap in trace.laps],
         "solves": st.solves, "failures": st.failures, "statuses": st.statuses,
         "solve_ms": {k: round(float(v), 2) for k, v in (

@@ -22,8 +22,14 @@ def _pp(cfg, track, vehicle, tires_name) -> Controller:
     return PurePursuit(track.raceline, _params(PursuitParams, {**cfg, "wheelbase": vehicle.wheelbase}))
 
 
+def _mpc(cfg, track, vehicle, tires_name) -> Controller:
+    from controllers.mpc import build_mpc  # CasADi is imported only when an MPC is built
+
+    return build_mpc(cfg, track, vehicle, tires_name)
+
+
 # Builders take (config, track, vehicle parameters, tire preset name).
-CONTROLLERS: dict[str, Callable[..., Controller]] = {"pp": _pp, "map": build_map, "ftg": build_ftg}
+CONTROLLERS: dict[str, Callable[..., Controller]] = {"pp": _pp, "map": build_map, "ftg": build_ftg, "mpc": _mpc}
 
 
 def make_controller(cfg: Mapping[str, Any], track, vehicle, tires_name: str) -> Controller:

@@ -29,21 +29,46 @@ car's k_p = 10) the loop produces the planned acceleration a_0 (the command is t
 reaches 1 / k_p ahead). With ``speed_lead_time`` = the control period (0.025 s) the command is the
 planned speed one tick ahead, which the loop chases at only k_p * 0.025 = 1/4 of the planned
 acceleration: the car brakes late and runs wide (C-track: 11.28 s with a violation, against
-9.88 s clean). On a solver failure (or an exception) the shifted previous solution is
-used and counted in ``stats``; nothing raises inside the loop.
+9.88 s clean). The servo lag and the actuation delay are not modelled (``delay_compensation``
+can predict over the delay; it did not help in the simulator).
+
+Solver: one IPOPT run per tick, warm-started with the primal and dual solution of the last
+converged tick shifted by the time since; if it does not converge (iteration cap, exception), one
+cold start from a model roll-out follows (``retry_cold``); if that fails too, the shifted previous
+solution gives the command and the tick is counted in ``stats.failures``. Nothing raises inside
+the loop. Wall time per solve does not change lap times in the simulator (it waits).
+
+Tuning (``conf/controller/mpc.yaml``, the rules of ``pipeline.tune``: both built-in tracks with
+Turbo tires, clean at nominal and at -10 % grip with the nominal model): at speed_scale 1 the MPC
+tracks the planned profile almost exactly (9.88 s on the C-track, the plan's 9.88 s), so the lap
+time is set by ``speed_scale``. Above 1 the reference asks for more than the plan (planned at 85 %
+of the grip limit) and the model's tire limits decide where the car can go faster; a low ``w_v``
+(0.3) lets it give up speed rather than the line where it cannot.
 """
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
-from typing import Any, Mapping
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from controllers.base import Controller
-from controllers.mpc_model import A, DELTA, N_U, N_X, PHI, RacelineReference, S, VX, frenet_dynamics, rk4_step
+from controllers.mpc_model import (
+    DELTA,
+    N_U,
+    N_X,
+    PHI,
+    VX,
+    A,
+    RacelineReference,
+    S,
+    frenet_dynamics,
+    rk4_step,
+)
 from envs.car import CarState, Scan
 from envs.sim.vehicle import TireParams, VehicleParams, load_tires
 from envs.tracks.track import Track
@@ -55,16 +80,16 @@ ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 class MPCParams:
     horizon: int = 20  # N
     dt: float = 0.05  # s per step: N dt = 1 s of look-ahead
-    substeps: int = 2  # RK4 steps per MPC step (the tire dynamics are stiff below ~3 m/s)
+    substeps: int = 2  # RK4 steps per MPC step (one step of 0.05 s is unstable on the tire dynamics below ~3 m/s)
     w_n: float = 5.0
     w_phi: float = 1.0
-    w_v: float = 1.0
+    w_v: float = 0.3
     w_terminal: float = 10.0  # l_f = w_terminal * l
     w_da: float = 0.01
     w_ddelta: float = 5.0
     w_slack_l1: float = 100.0
     w_slack_l2: float = 1000.0
-    speed_scale: float = 1.0  # reference speed = speed_scale * planned raceline speed (capped at v_max)
+    speed_scale: float = 1.12  # reference speed = speed_scale * planned raceline speed (capped at v_max)
     boundary_margin: float | None = None  # m kept from the boundaries; None: half the car's width
     speed_lead_time: float | None = None  # s: speed command = v_x + a_0 * lead; None: 1 / speed_kp (module doc)
     delay_compensation: float = 0.0  # s: predict the estimate this far ahead before solving
@@ -82,6 +107,7 @@ class SolveStats:
     cold_starts: int = 0  # IPOPT runs from a model roll-out (first tick, retries after a failed warm start)
     times: list[float] = field(default_factory=list)  # wall seconds per tick (all IPOPT runs of the tick)
     iterations: list[int] = field(default_factory=list)  # per IPOPT run
+    converged: list[bool] = field(default_factory=list)  # per tick
     statuses: dict[str, int] = field(default_factory=dict)
 
 
@@ -136,7 +162,7 @@ class MPCController(Controller):
         self._nX, self._nU = N_X * (Nh + 1), N_U * Nh
         lbx = np.full(w.shape[0], -np.inf)
         ubx = np.full(w.shape[0], np.inf)
-        Xl, Xu = lbx[:self._nX].reshape(Nh + 1, N_X), ubx[:self._nX].reshape(Nh + 1, N_X)  # views, column-major vec
+        Xu = ubx[:self._nX].reshape(Nh + 1, N_X)  # a view: vec(X) stacks the columns x_0, x_1, ...
         Xu[1:, VX] = veh.v_max
         Ul, Uu = lbx[self._nX:self._nX + self._nU].reshape(Nh, N_U), ubx[self._nX:self._nX + self._nU].reshape(Nh, N_U)
         Ul[:, A], Uu[:, A] = veh.a_min, veh.a_max
@@ -285,6 +311,7 @@ class MPCController(Controller):
         st = self.stats
         st.times.append(time.perf_counter() - t0)
         st.solves += 1
+        st.converged.append(w is not None)
         if w is None:
             st.failures += 1
             return Xg, Ug, False
