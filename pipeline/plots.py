@@ -58,6 +58,12 @@ def planned_profile(track: Track) -> LapProfile:
     return LapProfile("raceline plan", s, t, v, xy[:, 0], xy[:, 1])
 
 
+def _save(fig, path: Path) -> Path:
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
 def _track(ax, track: Track) -> None:
     for b in (track.left, track.right):
         ax.plot(*np.vstack([b, b[:1]]).T, color="k", lw=0.8)
@@ -77,9 +83,7 @@ def plot_deployment(out: Path, track: Track, best: LapProfile, reference: LapPro
     sc = ax.scatter(best.x, best.y, c=best.v, s=5, cmap="plasma")
     fig.colorbar(sc, ax=ax, label="speed [m/s]")
     ax.set_title(f"{title}: fastest clean lap {best.t[-1]:.2f} s")
-    paths.append(out / "trajectory.png")
-    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    paths.append(_save(fig, out / "trajectory.png"))
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
     ax.plot(reference.s, reference.v, color="tab:orange", label=reference.label)
@@ -89,9 +93,7 @@ def plot_deployment(out: Path, track: Track, best: LapProfile, reference: LapPro
     ax.legend()
     ax.grid(alpha=0.3)
     ax.set_title(f"{title}: speed profile")
-    paths.append(out / "speed_profile.png")
-    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    paths.append(_save(fig, out / "speed_profile.png"))
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
     s = np.linspace(0.0, min(best.s[-1], reference.s[-1]), 400)
@@ -101,18 +103,14 @@ def plot_deployment(out: Path, track: Track, best: LapProfile, reference: LapPro
     ax.set_ylabel(f"time delta vs {reference.label} [s]")
     ax.grid(alpha=0.3)
     ax.set_title(f"{title}: time delta (below 0 = ahead)")
-    paths.append(out / "time_delta.png")
-    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    paths.append(_save(fig, out / "time_delta.png"))
 
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.hist(lap_times, bins=min(max(len(lap_times) // 2, 5), 30), color="tab:blue", edgecolor="k")
     ax.set_xlabel("lap time [s]")
     ax.set_ylabel("laps")
     ax.set_title(f"{title}: clean lap times")
-    paths.append(out / "lap_times.png")
-    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
-    plt.close(fig)
+    paths.append(_save(fig, out / "lap_times.png"))
     return paths
 
 
@@ -132,7 +130,4 @@ def plot_training(out: Path, events: list[dict], title: str, baseline_best: floa
     ax.grid(alpha=0.3)
     ax.legend()
     ax.set_title(title)
-    path = out / "lap_time_vs_wall_time.png"
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return _save(fig, out / "lap_time_vs_wall_time.png")
