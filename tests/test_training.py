@@ -61,12 +61,16 @@ def test_resume_continues_counters_buffer_and_curricula(tmp_path):
     first = torch.load(tmp_path / "learner" / "checkpoint.pt", weights_only=False)["counters"]
     driven = json.loads((tmp_path / "curricula.json").read_text())["driven_s"]
     buffer_len = json.loads((tmp_path / "learner" / "summary.json").read_text())["buffer_len"]
-    assert 29.0 < driven < 35.0 and buffer_len > 100
+    # every RL step is a transition (a few are still held back by HDRA / n-step at the end)
+    assert 29.0 < driven < 35.0 and 30 < buffer_len <= first["env_steps"] <= buffer_len + 10
     train(f"resume={tmp_path}", "minutes=0.5", "deploy=false", "baseline=false")
     second = torch.load(tmp_path / "learner" / "checkpoint.pt", weights_only=False)["counters"]
     assert second["env_steps"] > first["env_steps"] and second["updates"] > first["updates"]
     assert 59.0 < json.loads((tmp_path / "curricula.json").read_text())["driven_s"] < 66.0
-    assert json.loads((tmp_path / "learner" / "summary.json").read_text())["buffer_len"] > buffer_len + 100
+    # the buffer grew by the second run's transitions instead of starting again from empty
+    added = second["env_steps"] - first["env_steps"]
+    assert added > 30
+    assert json.loads((tmp_path / "learner" / "summary.json").read_text())["buffer_len"] >= buffer_len + added - 10
 
 
 def test_resume_of_a_directory_that_is_not_a_run_is_a_clear_error(tmp_path):
