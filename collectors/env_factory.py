@@ -31,4 +31,18 @@ def make_env(counters=None, *, cfg: Mapping[str, Any], seed: int = 0, run_dir: s
             curricula = Curricula.load(curricula_file)
     env = make_rl_env(cfg, seed=seed, events=events, gate=counters, curricula=curricula, curricula_file=curricula_file,
                       budget_s=budget_s)
+    if counters is not None and hasattr(env.car, "halt_when"):  # a real car: stop as soon as the run ends
+        env.car.halt_when(lambda: real_car_halt_reason(counters))
     return GymWrapper(env, device="cpu")
+
+
+def real_car_halt_reason(counters) -> str | None:
+    """Why a real car must stop now, or None: the run is stopping (budget spent, Ctrl-C, an error), or
+    the trainer died (the orchestrator disabled the agent). A simulated run drives on with the base
+    controller after a trainer death; a real car stops and the run ends (a person has to look)."""
+    if counters.agent_enabled == 0:
+        counters.request_stop()
+        return "the training process died (agent disabled)"
+    if counters.stop:
+        return "the run is stopping"
+    return None

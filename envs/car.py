@@ -38,6 +38,14 @@ class Scan:
     angle_increment: float
 
 
+class CarFault(RuntimeError):
+    """The car cannot be driven safely right now (e.g. stale or non-finite state estimate).
+
+    Raised by a car's ``state``/``send`` after it has commanded itself to a stop; the episode
+    ends truncated (not a learning signal) and ``wait_ready`` blocks until the car is healthy.
+    """
+
+
 class Car(ABC):
     """What a controller or environment may do with a car."""
 
@@ -63,6 +71,9 @@ class Car(ABC):
     @abstractmethod
     def advance_to(self, t: float) -> None:
         """Return once the car's clock has reached ``t`` (simulate up to it, or wait for it)."""
+
+    def wait_ready(self) -> None:
+        """Block until the car can be driven again after a :class:`CarFault` (a simulator never faults)."""
 
     def stop(self) -> None:
         """Command a standstill with straight wheels."""

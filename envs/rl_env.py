@@ -13,6 +13,8 @@ raceline, the left and the right boundary over the horizon ahead, in the car fra
 Size 9 + 6 J = 129 in residual mode (the paper's "5 + 6J" miscounts its own nine car quantities),
 7 + 6 J = 127 in E2E mode.
 Reward: lambda * progress along the raceline since the last RL step, or -p on a terminal step.
+A car fault (``envs.car.CarFault``: the car stopped itself, e.g. on stale odometry) ends the episode
+truncated, not terminated: it is no learning signal; the next ``reset()`` waits until the car is ready.
 """
 from __future__ import annotations
 
@@ -28,7 +30,7 @@ import gymnasium as gym
 import numpy as np
 
 from controllers.base import MAX_SPEED, MAX_STEER, Controller
-from envs.car import Car
+from envs.car import Car, CarFault
 from envs.monitor import RaceMonitor, Tick
 from envs.tracks.track import Track
 
@@ -158,6 +160,7 @@ class RacingEnv(gym.Env):
         self._base_cmd = (0.0, 0.0)
         self._tick: Tick | None = None
         self._needs_recovery = False
+        self._faulted = False  # the last step ended in a car fault: reset() waits for the car
 
     # --- action and observation -------------------------------------------------------------------
     def command(self, action: np.ndarray) -> tuple[float, float]:
@@ -255,10 +258,18 @@ class RacingEnv(gym.Env):
                 if c is not None:
                     c.reset()
         stats = StepStats()
-        if self._tick is None:
-            self._observe(stats)
-        if self._needs_recovery:
-            self._recover(stats)
+        while True:
+            if self._faulted:
+                self.car.wait_ready()  # raises CarFault if the car stays unusable: the run ends
+                self._faulted = False
+            try:
+                if self._tick is None:
+                    self._observe(stats)
+                if self._needs_recovery:
+                    self._recover(stats)
+                break
+            except CarFault as e:
+                self._on_fault(e)
         self._needs_recovery = False
         self._residual = (0.0, 0.0)
         return self.observation(self._tick), {}
@@ -297,6 +308,12 @@ class RacingEnv(gym.Env):
         self.events.write(wall_time=time.time(), sim_time=self.car.now(), env_step=self.env_steps, event="replaced",
                           psi_filter=f"{self.curricula.psi_filter:.4f}", alpha=self.curricula.alpha)
 
+    def _on_fault(self, e: CarFault) -> None:
+        """The car stopped itself: note it; the episode ends truncated and reset() waits for the car."""
+        self._faulted = True
+        self.events.write(wall_time=time.time(), sim_time=self.car.now(), env_step=self.env_steps, event="fault",
+                          psi_filter=f"{self.curricula.psi_filter:.4f}", alpha=self.curricula.alpha)
+
     def step(self, action):
         enabled = bool(self.gate.acting_step()) if self.gate is not None else True
         self._residual = self.command(action) if enabled else (0.0, 0.0)
@@ -311,9 +328,12 @@ class RacingEnv(gym.Env):
         if self.car.now() > self._t_step + self._tick_dt:  # a recovery drove on: restart the schedule
             self._t_step = self.car.now()
         self._t_step += 1.0 / self.cfg.rl_rate_hz
-        self._drive_until(self._t_step, controller, add_residual=add, stats=stats)
-        if self._tick.state.t < self.car.now():  # RL steps between base ticks (15 Hz): observe now
-            self._observe(stats)
+        try:
+            self._drive_until(self._t_step, controller, add_residual=add, stats=stats)
+            if self._tick.state.t < self.car.now():  # RL steps between base ticks (15 Hz): observe now
+                self._observe(stats)
+        except CarFault as e:
+            self._on_fault(e)
         self.env_steps += 1
         self.curricula.driven_s += self.car.now() - t_start
         terminated = stats.violation or stats.heading
@@ -326,12 +346,14 @@ class RacingEnv(gym.Env):
             if self.curricula_file:
                 cur.save(self.curricula_file)
         reward = -self.cfg.penalty if terminated else self.cfg.progress_gain * stats.progress
-        self._needs_recovery = terminated
-        truncated = self.budget_s is not None and self.curricula.driven_s >= self.budget_s
+        self._needs_recovery = terminated or self._faulted
+        over_budget = self.budget_s is not None and self.curricula.driven_s >= self.budget_s
+        truncated = over_budget or self._faulted
         if self.curricula_file and (truncated or self.env_steps % 50 == 0):
             cur.save(self.curricula_file)
-        if truncated and hasattr(self.gate, "request_stop"):
+        if over_budget and hasattr(self.gate, "request_stop"):
             self.gate.request_stop()
-        info = {"violation": stats.violation, "heading_filter": stats.heading and not stats.violation,
+        info = {"car_fault": self._faulted, "violation": stats.violation,
+                "heading_filter": stats.heading and not stats.violation,
                 "laps": len(stats.laps), "psi_filter": cur.psi_filter, "alpha": cur.alpha, "agent": enabled}
         return self.observation(self._tick), float(reward), bool(terminated), bool(truncated), info

@@ -38,10 +38,20 @@ def make_vehicle(env_cfg: Mapping) -> VehicleParams:
 
 
 def make_car(env_cfg: Mapping, track: Track, tires: TireParams, seed: int = 0, realtime: bool = False) -> Car:
-    """The car of ``env_cfg``; ``realtime`` runs the simulator on the wall clock (the car's exact timing)."""
+    """The car of ``env_cfg``: the simulator (``realtime`` runs it on the wall clock, the car's exact
+    timing) or, for ``env=ros``, the real car over ROS 2 (always on its own clock)."""
     c = _plain(env_cfg)
-    if c.get("name", "sim") != "sim":
-        raise ValueError(f"env={c.get('name')!r} is not available yet; use env=sim")
+    name = c.get("name", "sim")
+    if name == "ros":
+        from envs.ros.runtime import require_ros
+
+        require_ros()  # without the ROS extra: RosUnavailable, saying how to install it
+        from envs.ros.car import shared_car
+        from envs.ros.config import RosConfig
+
+        return shared_car(RosConfig.from_mapping(c.get("ros")), VehicleParams.from_mapping(c.get("vehicle")))
+    if name != "sim":
+        raise ValueError(f"unknown env {name!r}; use env=sim or env=ros")
     lidar = c.get("lidar")
     return SimCar(track, VehicleParams.from_mapping(c.get("vehicle")), tires, SimEffects.from_mapping(c.get("effects")),
                   LidarConfig(**lidar) if lidar is not None else None, dt=float(c.get("dt", 0.005)), seed=seed,

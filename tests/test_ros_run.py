@@ -1,0 +1,112 @@
+"""``python -m pipeline.ros_run`` against the simulator bridge over real DDS: the learning loop records
+transitions and laps; a killed trainer and a killed acting process each end with the car stopped."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+
+from benchmarks.ros_roundtrip import start_sim_node, stop_sim_node
+from tests.rosutil import DriveRecorder, ros, wait_until  # noqa: F401  (the ros fixture)
+
+DOMAIN = 41
+
+
+@pytest.fixture(scope="module")
+def bridge(ros):  # noqa: F811
+    sim = start_sim_node(domain_id=DOMAIN)
+    recorder = DriveRecorder(DOMAIN)
+    yield sim, recorder
+    recorder.close()
+    stop_sim_node(sim)
+
+
+def start_run(run_dir: Path, *overrides: str) -> subprocess.Popen:
+    log = tempfile.TemporaryFile(mode="w+")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pipeline.ros_run", f"env.ros.domain_id={DOMAIN}", "env.ros.wait_for_data_s=60",
+         "minutes=2", "baseline=false", "deploy=false", "sac.warmup_frames=64", "sac.batch_size=64",
+         f"hydra.run.dir={run_dir}", *overrides], stdout=log, stderr=subprocess.STDOUT, text=True)
+    proc.log = log  # type: ignore[attr-defined]
+    return proc
+
+
+def output(proc: subprocess.Popen) -> str:
+    proc.log.seek(0)  # type: ignore[attr-defined]
+    return proc.log.read()[-4000:]  # type: ignore[attr-defined]
+
+
+def workers(pid: int) -> tuple[int, int]:
+    """(acting, trainer): the run's spawned children; the acting one has the middleware loaded."""
+    kids = [int(c) for t in Path(f"/proc/{pid}/task").iterdir() for c in (t / "children").read_text().split()]
+    spawned = [k for k in kids if b"spawn_main" in Path(f"/proc/{k}/cmdline").read_bytes()]
+    acting = [k for k in spawned if "rmw_fastrtps" in Path(f"/proc/{k}/maps").read_text()]
+    assert len(spawned) == 2 and len(acting) == 1, (spawned, acting)
+    return acting[0], next(k for k in spawned if k != acting[0])
+
+
+def laps(run_dir: Path) -> int:
+    events = run_dir / "events.csv"
+    return sum(r["event"] == "lap" for r in csv.DictReader(events.open())) if events.is_file() else 0
+
+
+def updating(run_dir: Path) -> bool:
+    metrics = run_dir / "learner" / "train_metrics.csv"
+    return metrics.is_file() and len(metrics.read_text().splitlines()) > 1
+
+
+def assert_stopped_after(recorder: DriveRecorder, t: float, limit: float) -> float:
+    t_stop = wait_until(lambda: recorder.first_stop_after(t), 10.0, "a stop command")
+    assert t_stop - t < limit, f"stop {1e3 * (t_stop - t):.0f} ms after the kill (limit {1e3 * limit:.0f} ms)"
+    return t_stop
+
+
+def test_training_records_laps_and_transitions_and_a_killed_trainer_stops_the_car(bridge, tmp_path):
+    _, recorder = bridge
+    run = start_run(tmp_path)
+    try:
+        wait_until(lambda: laps(tmp_path) >= 1 and updating(tmp_path) or run.poll() is not None, 150.0,
+                   "a lap and SAC updates")
+        assert run.poll() is None, output(run)
+        _, trainer = workers(run.pid)
+        t_kill = time.monotonic()
+        os.kill(trainer, signal.SIGKILL)
+        t_stop = assert_stopped_after(recorder, t_kill, 0.15)
+        assert run.wait(90) == 0, output(run)
+    finally:
+        run.kill()
+    assert all((s, v) == (0.0, 0.0) for _, s, v in recorder.since(t_stop)), "the car drove on after the stop"
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["train"]["trainer_died"] and summary["train"]["updates"] > 0
+    learner = json.loads((tmp_path / "learner" / "summary.json").read_text())
+    assert learner["buffer_len"] > 50 and learner["env_steps"] >= learner["buffer_len"]
+    assert laps(tmp_path) >= 1
+
+
+def test_a_killed_acting_process_leaves_a_stop_as_the_last_command(bridge, tmp_path):
+    _, recorder = bridge
+    run = start_run(tmp_path)
+    try:
+        t0 = time.monotonic()
+        wait_until(lambda: sum(v > 0 for _, _, v in recorder.since(t0)) > 80 or run.poll() is not None, 150.0,
+                   "two seconds of driving")
+        assert run.poll() is None, output(run)
+        acting, _ = workers(run.pid)
+        t_kill = time.monotonic()
+        os.kill(acting, signal.SIGKILL)
+        assert_stopped_after(recorder, t_kill, 0.2 + 0.1)  # the guard's command timeout, plus slack
+        code = run.wait(90)
+    finally:
+        run.kill()
+    assert code != 0 and "acting process" in output(run)
+    time.sleep(0.3)
+    last = recorder.since(t_kill)[-1]
+    assert (last[1], last[2]) == (0.0, 0.0)
