@@ -6,11 +6,15 @@ defaults:
   - tires: turbo
   - controller: map
   - mode: residual
+  - override hydra/launcher: local   # multirun (-m): joblib, as many runs at a time as the cores allow
 
 seed: 0
 minutes: 20.0          # training budget in minutes of driving (one 5000 mAh battery)
 realtime: false        # true: the simulator runs on the wall clock, exactly the on-car timing
-resume: null           # a run directory to continue (counters, buffer, curricula, networks, optimizers)
+batteries: 1           # batteries of `minutes` each, in one process (the later ones resume the first), each followed by a deployment
+transfer_track: null   # a built-in track (conf/track/): after the first battery, deploy there zero-shot, then drive the other batteries there (few-shot)
+references: []         # reference controllers (conf/controller/) deployed with the protocol next to the base controller, e.g. [mpc]
+resume: null           # a run directory to continue for `batteries` more (counters, buffer, curricula, networks, optimizers)
 checkpoint_every_min: 2.0   # of driving
 deploy: true           # run the deployment protocol on the trained policy afterwards
 baseline: true         # ... and on the base controller, for the comparison table
@@ -73,5 +77,8 @@ logger: csv            # csv or tensorboard
 hydra:
   run:
     dir: runs/${controller.name}_${track.name}_${tires.name}_s${seed}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:               # multirun: one sweep directory, one run directory per job (conf/experiment/ name theirs)
+    dir: sweeps/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${controller.name}_${track.name}_${tires.name}_s${seed}
   job:
     chdir: false

@@ -25,15 +25,13 @@ def deployment_metrics(laps: list[Lap], clean_target: int = 20) -> dict:
     flying = [lap for lap in laps if not lap.standing_start]
     clean_idx = [i for i, lap in enumerate(flying) if lap.clean][:clean_target]
     upto = flying[: clean_idx[-1] + 1] if len(clean_idx) == clean_target else flying
-    times = np.array([flying[i].time for i in clean_idx])
-    out = {
-        "t_min": float(times.min()) if len(times) else None,
-        "t_max": float(times.max()) if len(times) else None,
-        "t_mean": float(times.mean()) if len(times) else None,
-        "sigma": float(times.std(ddof=1)) if len(times) > 1 else None,
-        "n_bound": int(sum(lap.violations for lap in upto)),
-        "n_laps": len(upto),
-        "laps_clean": len(times),
-        "complete": len(times) == clean_target,
-    }
-    return out
+    times = [flying[i].time for i in clean_idx]
+    return {**lap_time_stats(times), "n_bound": int(sum(lap.violations for lap in upto)), "n_laps": len(upto),
+            "laps_clean": len(times), "complete": len(times) == clean_target}
+
+
+def lap_time_stats(times: list[float]) -> dict:
+    """t_min, t_max, t_mean and the sample standard deviation sigma of some lap times (None where undefined)."""
+    t = np.asarray(times, dtype=float)
+    return {"t_min": float(t.min()) if len(t) else None, "t_max": float(t.max()) if len(t) else None,
+            "t_mean": float(t.mean()) if len(t) else None, "sigma": float(t.std(ddof=1)) if len(t) > 1 else None}

@@ -58,7 +58,8 @@ def planned_profile(track: Track) -> LapProfile:
     return LapProfile("raceline plan", s, t, v, xy[:, 0], xy[:, 1])
 
 
-def _save(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
+    """Write a figure as PNG and close it."""
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
     return path
@@ -83,7 +84,7 @@ def plot_deployment(out: Path, track: Track, best: LapProfile, reference: LapPro
     sc = ax.scatter(best.x, best.y, c=best.v, s=5, cmap="plasma")
     fig.colorbar(sc, ax=ax, label="speed [m/s]")
     ax.set_title(f"{title}: fastest clean lap {best.t[-1]:.2f} s")
-    paths.append(_save(fig, out / "trajectory.png"))
+    paths.append(save_figure(fig, out / "trajectory.png"))
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
     ax.plot(reference.s, reference.v, color="tab:orange", label=reference.label)
@@ -93,7 +94,7 @@ def plot_deployment(out: Path, track: Track, best: LapProfile, reference: LapPro
     ax.legend()
     ax.grid(alpha=0.3)
     ax.set_title(f"{title}: speed profile")
-    paths.append(_save(fig, out / "speed_profile.png"))
+    paths.append(save_figure(fig, out / "speed_profile.png"))
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
     s = np.linspace(0.0, min(best.s[-1], reference.s[-1]), 400)
@@ -103,14 +104,14 @@ def plot_deployment(out: Path, track: Track, best: LapProfile, reference: LapPro
     ax.set_ylabel(f"time delta vs {reference.label} [s]")
     ax.grid(alpha=0.3)
     ax.set_title(f"{title}: time delta (below 0 = ahead)")
-    paths.append(_save(fig, out / "time_delta.png"))
+    paths.append(save_figure(fig, out / "time_delta.png"))
 
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.hist(lap_times, bins=min(max(len(lap_times) // 2, 5), 30), color="tab:blue", edgecolor="k")
     ax.set_xlabel("lap time [s]")
     ax.set_ylabel("laps")
     ax.set_title(f"{title}: clean lap times")
-    paths.append(_save(fig, out / "lap_times.png"))
+    paths.append(save_figure(fig, out / "lap_times.png"))
     return paths
 
 
@@ -130,4 +131,4 @@ def plot_training(out: Path, events: list[dict], title: str, baseline_best: floa
     ax.grid(alpha=0.3)
     ax.legend()
     ax.set_title(title)
-    return _save(fig, out / "lap_time_vs_wall_time.png")
+    return save_figure(fig, out / "lap_time_vs_wall_time.png")

@@ -2,27 +2,24 @@
 
     python -m pipeline.results runs/*/* --out RESULTS.md [--title "..."]
 
+A table per run with its base controller's numbers next to it; ``python -m pipeline.report <sweep dir>``
+writes a sweep's tables in the paper's layout and its figures.
+
 Each run directory holds the ``summary.json`` written by ``pipeline.train``: ``policy`` and
 ``baseline`` (deployment metrics) and ``train`` (minutes driven, steps, updates, wall time).
 """
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
+from pipeline.runs import SUMMARY, read_json
+
 
 def load_runs(paths: list[str]) -> list[dict]:
-    runs = []
-    for p in paths:
-        f = Path(p) / "summary.json"
-        if f.is_file():
-            s = json.loads(f.read_text())
-            if "policy" in s:
-                s["dir"] = str(p)
-                runs.append(s)
-    return runs
+    """The summaries of the run directories among ``paths`` that deployed a trained policy."""
+    return [{**s, "dir": str(p)} for p in paths if "policy" in (s := read_json(Path(p) / SUMMARY) or {})]
 
 
 def _f(v, nd=2):

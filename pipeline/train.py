@@ -2,20 +2,24 @@
 
     python -m pipeline.train                                  # RL-MAP, C-track, Turbo, 20 min of driving
     python -m pipeline.train controller=pp track=y_track tires=tpu seed=1 minutes=20
-    python -m pipeline.train controller=none                  # E2E with the speed curriculum
+    python -m pipeline.train controller=none batteries=3      # E2E, three batteries, deployed after each
+    python -m pipeline.train transfer_track=y_track batteries=2   # C-track, then zero-shot and few-shot on the Y-track
     python -m pipeline.train resume=runs/<run dir>            # one more battery on the same run
+    python -m pipeline.train -m +experiment=seeds             # one of the paper's sweeps (conf/experiment/)
 
 The run directory holds the config, ``events.csv`` (every lap and violation of training),
 ``curricula.json``, ``learner/`` (replay buffer on disk, checkpoints, training metrics),
 ``baseline/`` and ``deploy/`` (deployment protocol runs of the base controller and of the
-trained policy) and ``summary.json`` (``policy``, ``baseline``, ``train``), plus the figures.
+trained policy after the last battery; earlier deployments in ``deploy_<label>/``, other
+tracks' and reference controllers' runs in ``baseline_<controller>_<track>/``) and
+``summary.json`` (``policy``, ``baseline``, ``train``, and every battery, deployment and baseline),
+rewritten after every stage, plus the figures. A run that raises leaves ``failure.json``.
 """
 from __future__ import annotations
 
-import csv
-import dataclasses
-import json
 import logging
+import multiprocessing
+import os
 import time
 from pathlib import Path
 
@@ -23,150 +27,174 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from collectors.buffer import make_write_transforms
-from collectors.transforms import HDRA
-from pipeline.deploy import deploy_policy, deterministic_policy
-from pipeline.evaluate import format_table, run_protocol, write_run
-from pipeline.factory import make_car, make_controller, make_rl_config, make_rl_env, make_tires, make_track, make_vehicle
-from pipeline.learner import LearnerConfig, load_checkpoint, run_async, run_sync
-from pipeline.monitoring import TrainingMonitor
+from pipeline import stages
+from pipeline.evaluate import format_table
 from pipeline.plots import LapProfile, plot_training
-from losses.nstep_sac import make_actor_critic
+from pipeline.runs import (
+    FAILURE,
+    SUMMARY,
+    read_events,
+    read_json,
+    write_failure,
+    write_json,
+)
+from pipeline.training import (
+    baseline_config,
+    deploy_controller,
+    deploy_trained,
+    policy_name,
+    train_battery,
+)
 
 log = logging.getLogger("pipeline.train")
 
 
-def learner_config(cfg: dict) -> LearnerConfig:
-    """The learning side of the config as the learner's dataclass."""
-    sac, algo = cfg["sac"], cfg["algo"]
-    rl = make_rl_config(cfg["rl"])
-    obs_dim = dataclasses.replace(rl, mode="e2e").obs_size if cfg["controller"]["name"] == "none" else rl.obs_size
-    return LearnerConfig(
-        obs_dim=obs_dim, hidden=tuple(sac["hidden"]), gamma=sac["gamma"], n_steps=algo["n_step"], lr=sac["lr"],
-        tau=sac["tau"], alpha_init=sac["alpha_init"], batch_size=sac["batch_size"], buffer_size=sac["buffer_size"],
-        warmup_frames=sac["warmup_frames"], realtime=cfg["realtime"], utd=algo["utd"],
-        actor_max_lead=algo["max_lead_steps"], sync_every_env_steps=algo["sync_every_steps"],
-        sync_period_s=algo["sync_period_s"], seed=cfg["seed"],
-        checkpoint_every_s=60.0 * cfg["checkpoint_every_min"] / (1.0 if cfg["realtime"] else 10.0),
-    )
+def parallel_runs(processes_per_run: int) -> int:
+    """How many runs fit the CPUs this process may use, each keeping ``processes_per_run`` busy
+    (the ``${parallel_runs:2}`` of ``conf/hydra/launcher/local.yaml``)."""
+    return max(1, len(os.sched_getaffinity(0)) // int(processes_per_run))
 
 
-def baseline_config(cfg: dict) -> dict:
-    """The base controller to compare with: the residual base, or MAP for end-to-end runs."""
-    if cfg["controller"]["name"] == "none":
-        return OmegaConf.to_container(OmegaConf.load(Path(__file__).resolve().parents[1] / "conf/controller/map.yaml"))
-    return cfg["controller"]
+OmegaConf.register_new_resolver("parallel_runs", parallel_runs, replace=True)
 
 
-def deploy_baseline(cfg: dict, out: Path) -> dict:
-    tires = make_tires(cfg["tires"])
-    track = make_track(cfg["track"], tires)
-    ctrl_cfg = baseline_config(cfg)
-    car = make_car(cfg["env"], track, tires, seed=cfg["seed"] + 1000)
-    controller = make_controller(ctrl_cfg, track, make_vehicle(cfg["env"]), tires)
-    d = cfg["deploy_cfg"]
-    trace, metrics = run_protocol(car, controller, track, d["clean_laps"], d["max_laps"], d["max_time"])
-    label = ctrl_cfg["name"].upper()
-    return write_run(out, trace, metrics, track, label, extra={"controller": ctrl_cfg["name"]})
+def open_run(cfg: DictConfig) -> tuple[Path, DictConfig, dict]:
+    """The run directory, its config and its summary so far: a fresh one, or the run to resume
+    (its saved config, with ``minutes`` and ``batteries`` from the command line; the run's latest
+    deployment moves from ``deploy/`` to its own directory, as the new one takes ``deploy/``)."""
+    if not cfg.resume:
+        run_dir = Path(HydraConfig.get().runtime.output_dir).absolute()
+        OmegaConf.save(cfg, run_dir / "config.yaml")
+        return run_dir, cfg, {}
+    run_dir = Path(cfg.resume).absolute()
+    if not (run_dir / "config.yaml").is_file():
+        raise ValueError(f"resume: {run_dir} is not a training run directory (no config.yaml)")
+    saved = OmegaConf.load(run_dir / "config.yaml")
+    saved.minutes, saved.batteries = cfg.minutes, cfg.batteries
+    saved.transfer_track = None  # a resumed run goes on on the track it is on
+    saved.references = saved.get("references", [])
+    summary = read_json(run_dir / SUMMARY) or {}
+    latest = next((d for d in summary.get("deployments", []) if d["dir"] == "deploy"), None)
+    if latest is not None and (run_dir / "deploy").is_dir():  # the new last deployment takes deploy/
+        latest["dir"] = stages.deploy_dir(latest["label"])
+        (run_dir / "deploy").rename(run_dir / latest["dir"])
+    return run_dir, saved, summary
 
 
-def deploy_trained(cfg: dict, run_dir: Path, checkpoint: Path, reference: LapProfile | None) -> dict:
-    """The trained policy through the protocol: deterministic actions at 15 Hz, fresh car."""
-    d = cfg["deploy_cfg"]
-    deploy_cfg = {**cfg, "rl": {**cfg["rl"], "rl_rate_hz": d["rl_rate_hz"]}}
-    curricula = run_dir / "curricula.json"
-    from envs.rl_env import Curricula
+def baseline_runs(cfg: dict, run_dir: Path, track: str, summary: dict) -> dict:
+    """The base controller and the reference controllers on ``track`` (each deployed once per run):
+    ``baseline/`` for the base on the run's own track, ``baseline_<controller>_<track>/`` otherwise."""
+    base = baseline_config(cfg)
+    done = {(b["controller"], b["track"]): b for b in summary.setdefault("baselines", [])}
+    out = {}
+    for ctrl in [base, *(stages.group_config("controller", name) for name in cfg["references"])]:
+        name = ctrl["name"]
+        sub = "baseline" if ctrl is base and track == cfg["track"]["name"] else f"baseline_{name}_{track}"
+        if (name, track) not in done:
+            saved = read_json(run_dir / sub / SUMMARY)  # deployed by an earlier call of this run
+            done[(name, track)] = {**(saved or deploy_controller(stages.on_track(cfg, track), ctrl, run_dir / sub)),
+                                   "controller": name, "track": track, "dir": sub}
+            summary["baselines"].append(done[(name, track)])
+        out[name] = done[(name, track)]
+    return out
 
-    env = make_rl_env(deploy_cfg, seed=cfg["seed"] + 2000,
-                      curricula=Curricula.load(curricula) if curricula.is_file() else None)
-    actor, _ = make_actor_critic(env.observation_space.shape[0], 2, tuple(cfg["sac"]["hidden"]))
-    load_checkpoint(checkpoint, actor=actor)
-    trace, metrics = deploy_policy(env, deterministic_policy(actor), d["clean_laps"], d["max_laps"], d["max_time"])
-    name = "E2E" if env.cfg.mode == "e2e" else f"RL-{cfg['controller']['name'].upper()}"
-    return write_run(run_dir / "deploy", trace, metrics, env.track, name, reference)
+
+def run(cfg: DictConfig, run_dir: Path, summary: dict) -> dict:
+    """Drive the run's batteries and deployments (``pipeline.stages.plan``), recording each in summary.json."""
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    t0 = time.time()
+    wall_before = summary.get("train", {}).get("wall_s", 0.0)
+    history = tuple(b["track"] for b in summary.get("batteries", []))
+    if not history and (run_dir / "learner" / "checkpoint.pt").is_file():  # a run from before batteries were recorded
+        history = (plain["track"]["name"],)
+    summary.update({"controller": plain["controller"]["name"], "track": plain["track"]["name"],
+                    "tires": plain["tires"]["name"], "seed": plain["seed"],
+                    "mode": "e2e" if plain["controller"]["name"] == "none" else plain["rl"]["mode"],
+                    "status": "running", "started": summary.get("started", t0)})
+    summary.setdefault("batteries", [])
+    summary.setdefault("deployments", [])
+    (run_dir / FAILURE).unlink(missing_ok=True)  # a resumed run's earlier failure is history now
+    if plain["transfer_track"] is not None:
+        stages.group_config("track", plain["transfer_track"])  # an unknown track fails now, not after a battery
+    base_name = baseline_config(plain)["name"]
+    if plain["baseline"]:
+        summary["baseline"] = baseline_runs(plain, run_dir, plain["track"]["name"], summary)[base_name]
+    write_json(run_dir / SUMMARY, summary)
+    for stage in stages.plan(plain["track"]["name"], plain["batteries"], plain["transfer_track"], plain["deploy"],
+                             history):
+        cfg_here = stages.on_track(plain, stage.track)
+        if isinstance(stage, stages.Battery):
+            log.info("battery %d on %s", stage.number, stage.track)
+            train = train_battery(cfg_here, run_dir, resume=stage.number > 1)
+            summary["batteries"].append({"number": stage.number, "track": stage.track, **{k: train.get(k) for k in (
+                "driven_before_s", "driven_after_s", "wall_start", "wall_end", "env_steps", "updates",
+                "updates_per_s", "env_steps_per_s", "utd", "trainer_died")}})
+            summary["train"] = {
+                "minutes_driven": train["driven_after_s"] / 60.0, "env_steps": train["env_steps"],
+                "updates": train["updates"], "wall_s": wall_before + time.time() - t0,
+                "updates_per_s": train.get("updates_per_s"), "env_steps_per_s": train.get("env_steps_per_s"),
+                "utd": train.get("utd"),
+                "trainer_died": any(b.get("trainer_died") for b in summary["batteries"])}
+        else:
+            log.info("deployment %s on %s", stage.label, stage.track)
+            bases = baseline_runs(plain, run_dir, stage.track, summary) if plain["baseline"] else {}
+            best = run_dir / bases[base_name]["dir"] / "best_lap.npz" if bases else None
+            reference = LapProfile.load(best) if best is not None and best.is_file() else None
+            driven = sum(b["driven_after_s"] - b["driven_before_s"] for b in summary["batteries"] if b["track"] == stage.track)
+            metrics = deploy_trained(cfg_here, run_dir, run_dir / "learner" / "checkpoint.pt", reference,
+                                     run_dir / stage.dir)
+            summary["deployments"].append({"label": stage.label, "track": stage.track, "dir": stage.dir,
+                                           **metrics, "T_min": driven / 60.0})
+            summary["policy"] = summary["deployments"][-1]
+            if bases:
+                summary["baseline"] = bases[base_name]
+        summary["train"]["wall_s"] = wall_before + time.time() - t0
+        write_json(run_dir / SUMMARY, summary)
+    summary.update({"status": "done", "finished": time.time()})
+    write_json(run_dir / SUMMARY, summary)
+    return summary
 
 
-def read_events(path: Path) -> list[dict]:
-    if not path.is_file():
-        return []
-    with open(path) as f:
-        return list(csv.DictReader(f))
+def print_result(summary: dict, cfg: DictConfig, run_dir: Path) -> None:
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    first = next((b for b in summary.get("baselines", []) if b["dir"] == "baseline"), None)
+    plot_training(run_dir, read_events(run_dir / "events.csv"),
+                  f"{summary['mode']} {summary['controller']} on {summary['track']} ({summary['tires']})",
+                  first["t_min"] if first else None, baseline_config(plain)["name"].upper())
+    rows = [(f"{policy_name(plain)} ({d['label']}, {d['track']})", d) for d in summary["deployments"]]
+    rows += [(f"{b['controller'].upper()} ({b['track']})", b) for b in summary.get("baselines", [])]
+    print(format_table(rows, f"{summary['tires']} tires: deployments after {summary['train']['minutes_driven']:.1f} "
+                             "min of driving"))
+    policy, baseline = summary.get("policy"), summary.get("baseline")
+    if policy and baseline and policy["t_mean"] and baseline["t_mean"]:
+        print(f"t_mean {100 * (policy['t_mean'] / baseline['t_mean'] - 1):+.1f} % vs the base controller")
+    t = summary["train"]
+    print(f"training: {t['env_steps']} env steps, {t['updates']} updates, {t['wall_s']:.0f} s wall")
+    print(f"run directory: {run_dir}")
+
+
+def start_processes_as_a_plain_run() -> None:
+    """In a joblib worker of a multirun the default start method is loky's, which pickles a new
+    process with cloudpickle and cannot carry the shared counters' mmap; give the run's acting
+    and training processes the one they get in a plain ``python -m pipeline.train``: spawn, which
+    torchrl sets at import where no start method is set yet."""
+    if multiprocessing.get_start_method(allow_none=True) == "loky":
+        multiprocessing.set_start_method("spawn", force=True)
 
 
 @hydra.main(config_path="../conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    resuming = bool(cfg.resume)
-    if resuming:
-        run_dir = Path(cfg.resume).absolute()
-        if not (run_dir / "config.yaml").is_file():
-            raise SystemExit(f"resume: {run_dir} is not a training run directory (no config.yaml)")
-        saved = OmegaConf.load(run_dir / "config.yaml")
-        saved.minutes = cfg.minutes
-        cfg = saved
-    else:
-        run_dir = Path(HydraConfig.get().runtime.output_dir).absolute()
-        OmegaConf.save(cfg, run_dir / "config.yaml")
-    plain = OmegaConf.to_container(cfg, resolve=True)
-    t0 = time.time()
-
-    baseline = None
-    if cfg.baseline:
-        baseline = json.loads((run_dir / "baseline" / "summary.json").read_text()) if (run_dir / "baseline/summary.json").is_file() \
-            else deploy_baseline(plain, run_dir / "baseline")
-    reference = LapProfile.load(run_dir / "baseline" / "best_lap.npz") if (run_dir / "baseline/best_lap.npz").is_file() else None
-
-    # Training: one battery (cfg.minutes of driving) on top of whatever this run has driven before.
-    curricula = run_dir / "curricula.json"
-    driven_before = json.loads(curricula.read_text())["driven_s"] if curricula.is_file() else 0.0
-    budget_s = driven_before + 60.0 * cfg.minutes
-    lcfg = learner_config(plain)
-    hdra = [HDRA(steps=cfg.algo.hdra_steps, penalty=cfg.rl.penalty)] if cfg.algo.hdra else []
-    writes = make_write_transforms(hdra[0] if hdra else None, n_steps=cfg.algo.n_step, gamma=cfg.sac.gamma)
-    env_kwargs = {"cfg": plain, "seed": cfg.seed, "run_dir": str(run_dir), "budget_s": budget_s}
-    learner_dir = run_dir / "learner"
-    ckpt = learner_dir / "checkpoint.pt"
-    from collectors.env_factory import make_env
-
-    monitor = TrainingMonitor(run_dir, budget_s, driven_before, logger=cfg.logger)
+    start_processes_as_a_plain_run()
+    run_dir = Path(HydraConfig.get().runtime.output_dir).absolute()
     try:
-        if cfg.algo["async"]:
-            train = run_async(make_env, learner_dir, cfg=lcfg, env_kwargs=env_kwargs, write_transforms=writes,
-                              resume_from=ckpt if resuming and ckpt.is_file() else None,
-                              resume_buffer=resuming, on_tick=monitor)
-        else:
-            train = run_sync(make_env, learner_dir, cfg=lcfg, env_kwargs=env_kwargs, write_transforms=writes)
-    finally:
-        monitor.close()
-    driven = json.loads(curricula.read_text())["driven_s"] if curricula.is_file() else 0.0
-    train_summary = {"minutes_driven": driven / 60.0, "env_steps": train["env_steps"], "updates": train["updates"],
-                     "wall_s": time.time() - t0, "updates_per_s": train.get("updates_per_s"),
-                     "env_steps_per_s": train.get("env_steps_per_s"), "utd": train.get("utd"),
-                     "trainer_died": train.get("trainer_died", False)}
-
-    summary = {"controller": cfg.controller.name, "track": cfg.track.name, "tires": cfg.tires.name, "seed": cfg.seed,
-               "mode": "e2e" if cfg.controller.name == "none" else cfg.rl.mode, "train": train_summary}
-    if cfg.deploy:
-        policy = deploy_trained(plain, run_dir, ckpt, reference)
-        summary["policy"] = {**policy, "T_min": driven / 60.0}
-    if baseline is not None:
-        summary["baseline"] = baseline
-    summary["train"]["wall_s"] = time.time() - t0
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-
-    events = read_events(run_dir / "events.csv")
-    base_best = baseline["t_min"] if baseline else None
-    plot_training(run_dir, events, f"{summary['mode']} {cfg.controller.name} on {cfg.track.name} ({cfg.tires.name})",
-                  base_best, baseline_config(plain)["name"].upper())
-    rows = []
-    if "policy" in summary:
-        rows.append(("E2E" if summary["mode"] == "e2e" else f"RL-{cfg.controller.name.upper()}", summary["policy"]))
-    if baseline is not None:
-        rows.append((baseline_config(plain)["name"].upper(), baseline))
-    print(format_table(rows, f"{cfg.track.name}, {cfg.tires.name} tires: deployment after {driven / 60:.1f} min of driving"))
-    if baseline is not None and "policy" in summary and baseline["t_mean"] and summary["policy"]["t_mean"]:
-        print(f"t_mean {100 * (summary['policy']['t_mean'] / baseline['t_mean'] - 1):+.1f} % vs the base controller")
-    print(f"training: {train['env_steps']} env steps, {train['updates']} updates, {train_summary['wall_s']:.0f} s wall")
-    print(f"run directory: {run_dir}")
+        run_dir, cfg, summary = open_run(cfg)
+        summary = run(cfg, run_dir, summary)
+    except Exception as e:
+        # Hydra's multirun goes on with the other runs and fails the sweep at its end; the record
+        # here is what pipeline.report lists
+        log.error("run failed: %s (recorded in %s)", e, write_failure(run_dir, e))
+        raise
+    print_result(summary, cfg, run_dir)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,21 @@
+# @package _global_
+# The paper's controller comparison (Fig. 3, Table 4): RL-PP, RL-MAP, RL-FTG and E2E on the C-track
+# with Turbo tires, one battery (20 min of driving) each; E2E goes on to three batteries in the same
+# run, deployed after each (conf/variant/e2e_3_batteries.yaml). Every run deploys its base controller
+# alongside (PP, MAP, FTG; MAP for E2E).
+#   python -m pipeline.train -m +experiment=controllers
+#   python -m pipeline.report sweeps/controllers/<time>
+defaults:
+  - override /track: c_track
+  - override /tires: turbo
+
+seed: 0
+minutes: 20.0
+
+hydra:
+  sweep:
+    dir: sweeps/controllers/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra:runtime.choices.variant}_s${seed}
+  sweeper:
+    params:
+      +variant: rl_pp,rl_map,rl_ftg,e2e_3_batteries

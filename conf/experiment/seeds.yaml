@@ -1,0 +1,20 @@
+# @package _global_
+# The paper's extended RL-MAP evaluation (Table 2, Table 5, Fig. 10, Fig. 11): RL-MAP from scratch,
+# 3 seeds x {C-track Turbo, C-track TPU, Y-track Turbo}, one battery each; every run deploys MAP and
+# the MPC reference on its condition.
+#   python -m pipeline.train -m +experiment=seeds
+#   python -m pipeline.report sweeps/seeds/<time>
+defaults:
+  - override /controller: map
+
+minutes: 20.0
+references: [mpc]
+
+hydra:
+  sweep:
+    dir: sweeps/seeds/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra:runtime.choices.variant}_s${seed}
+  sweeper:
+    params:
+      +variant: c_track_turbo,c_track_tpu,y_track_turbo
+      seed: 0,1,2

@@ -1,0 +1,137 @@
+"""What the reports aggregate from run directories: deployments (per seed and pooled over seeds, the
+paper's "combined" rows), training lap times against driving time, and the ablation's metrics over
+the last minutes of training.
+
+Runs are grouped into arms: the policy's name (RL-<base> or E2E), plus the algorithm variant and
+any other override when these differ between the runs of a sweep; what is left between the runs
+of an arm is the seed. Conditions are (track, tires) of the deployment.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pipeline.metrics import lap_time_stats
+from pipeline.runs import Run, read_laps
+from pipeline.training import baseline_config, policy_name
+
+# override keys that name a run's condition or seed, or that the arm's name already says
+_NOT_ARM = {"seed", "track", "tires", "variant", "experiment", "resume", "controller", "mode", "algo.async",
+            "algo.n_step", "algo.hdra"}
+
+
+@dataclass
+class Deployment:
+    """One protocol run of a policy or a classical controller, with the clean laps its metrics cover."""
+
+    arm: str
+    seed: int
+    track: str
+    tires: str
+    label: str          # "1 battery", "zero-shot", "few-shot"; "baseline" for classical controllers
+    metrics: dict
+    laps: list[float] = field(default_factory=list)
+
+
+def algo_label(cfg: dict) -> str:
+    """The ablation's names: HDRA+TD3, Async; TD1, Sync; ..."""
+    a = cfg["algo"]
+    return f"{'HDRA+' if a['hdra'] else ''}TD{a['n_step']}, {'Async' if a['async'] else 'Sync'}"
+
+
+def arm_labels(runs: list[Run]) -> dict[Path, str]:
+    """The arm of each run: policy name, then what else differs between the runs (algorithm, overrides)."""
+    cfgs = [r for r in runs if r.config]
+    vary_algo = len({algo_label(r.config) for r in cfgs}) > 1
+    extra = {r.path: sorted(o for o in r.overrides if _arm_override(o)) for r in cfgs}
+    shared = set.intersection(*(set(v) for v in extra.values())) if extra else set()
+    labels = {}
+    for r in cfgs:
+        parts = [policy_name(r.config)] + ([algo_label(r.config)] if vary_algo else [])
+        labels[r.path] = ", ".join(parts + [o for o in extra[r.path] if o not in shared])
+    return labels
+
+
+def _arm_override(override: str) -> bool:
+    key = override.split("=")[0].lstrip("+~")
+    return key not in _NOT_ARM and not key.startswith("hydra.")
+
+
+def clean_laps(path: Path, clean_target: int) -> list[float]:
+    """Lap times a deployment's metrics cover: its first ``clean_target`` clean flying laps."""
+    laps_csv = Path(path) / "laps.csv"
+    if not laps_csv.is_file():
+        return []
+    return [lap.time for lap in read_laps(laps_csv) if lap.clean and not lap.standing_start][:clean_target]
+
+
+def deployments(runs: list[Run]) -> list[Deployment]:
+    """Every policy deployment and every baseline run of the finished runs."""
+    labels = arm_labels(runs)
+    out = []
+    for r in runs:
+        if r.status != "done":
+            continue
+        s, target = r.summary, r.config["deploy_cfg"]["clean_laps"]
+        # runs from before batteries were recorded: one deployment in deploy/, one baseline in baseline/
+        policies = s.get("deployments") or ([{**s["policy"], "label": "1 battery", "track": s["track"], "dir": "deploy"}]
+                                            if "policy" in s else [])
+        bases = s.get("baselines") or ([{**s["baseline"], "controller": baseline_config(r.config)["name"],
+                                         "track": s["track"], "dir": "baseline"}] if "baseline" in s else [])
+        for d in policies:
+            out.append(Deployment(labels[r.path], r.config["seed"], d["track"], s["tires"], d["label"], d,
+                                  clean_laps(r.path / d["dir"], target)))
+        for b in bases:
+            out.append(Deployment(b["controller"].upper(), r.config["seed"], b["track"], s["tires"], "baseline", b,
+                                  clean_laps(r.path / b["dir"], target)))
+    return out
+
+
+def combined(group: list[Deployment]) -> dict:
+    """The paper's "Combined Depl." row: lap-time statistics over all seeds' laps pooled, the
+    violations summed, the training time averaged; the verdict says how many runs were capped."""
+    capped = sum(d.metrics.get("verdict") == "capped" for d in group)
+    ts = [d.metrics["T_min"] for d in group if d.metrics.get("T_min") is not None]
+    return {**lap_time_stats([t for d in group for t in d.laps]),
+            "n_bound": sum(d.metrics["n_bound"] for d in group), "n_laps": sum(d.metrics["n_laps"] for d in group),
+            "T_min": sum(ts) / len(ts) if ts else None,
+            "verdict": "ok" if not capped else f"capped {capped}/{len(group)}"}
+
+
+def driving_time(run: Run, event: dict) -> float:
+    """Seconds of driving of the run when an event happened: the battery's start plus the car's
+    clock (each battery starts a fresh car at 0 s)."""
+    wall = float(event["wall_time"])
+    before = [b for b in run.summary.get("batteries", []) if b.get("wall_start") is not None and b["wall_start"] <= wall]
+    return (before[-1]["driven_before_s"] if before else 0.0) + float(event["sim_time"])
+
+
+def event_track(run: Run, event: dict) -> str:
+    wall = float(event["wall_time"])
+    before = [b for b in run.summary.get("batteries", []) if b.get("wall_start") is not None and b["wall_start"] <= wall]
+    return before[-1]["track"] if before else run.config["track"]["name"]
+
+
+def training_laps(run: Run) -> list[tuple[float, float, str]]:
+    """(minutes of driving, lap time, track) of every clean training lap (the paper's training curves)."""
+    return [(driving_time(run, e) / 60.0, float(e["lap_time"]), event_track(run, e))
+            for e in run.events() if e["event"] == "lap" and e["clean"] == "1"]
+
+
+def training_window(run: Run, minutes: float = 3.0) -> dict:
+    """The ablation's metrics over the last ``minutes`` of a run's driving: laps completed, boundary
+    violations and the clean laps' times."""
+    events = run.events()
+    driven = 60.0 * run.summary.get("train", {}).get("minutes_driven", 0.0) or max(
+        (driving_time(run, e) for e in events), default=0.0)
+    last = [e for e in events if driving_time(run, e) > driven - 60.0 * minutes]
+    laps = [e for e in last if e["event"] == "lap"]
+    return {"n_laps": len(laps), "n_bound": sum(e["event"] == "violation" for e in last),
+            "laps": [float(e["lap_time"]) for e in laps if e["clean"] == "1"]}
+
+
+def window_row(windows: list[dict]) -> dict:
+    """One ablation row: lap-time statistics over the seeds' pooled clean laps, laps and violations averaged."""
+    n = max(len(windows), 1)
+    return {**lap_time_stats([t for w in windows for t in w["laps"]]),
+            "n_laps_mean": sum(w["n_laps"] for w in windows) / n, "n_bound_mean": sum(w["n_bound"] for w in windows) / n}

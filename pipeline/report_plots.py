@@ -1,0 +1,105 @@
+"""The sweep report's figures (PNG), after the paper's: lap time against driving time per arm and
+seed with the baselines' best laps (Fig. 3, 11), the mean over seeds with the min-max band
+(Fig. 6), and stacked lap-time histograms of deployments, one shade per seed (Fig. 5, 10)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from pipeline.plots import save_figure  # noqa: E402
+
+Curve = list[tuple[float, float]]  # (minutes of driving, clean lap time)
+
+
+def _colors(names: list[str]) -> dict[str, tuple]:
+    cmap = plt.get_cmap("tab10")
+    return {n: cmap(i % 10) for i, n in enumerate(names)}
+
+
+def plot_training_curves(path: Path, curves: dict[tuple[str, int, str], Curve], best_laps: dict[str, float],
+                         base_of: dict[str, str], title: str) -> Path:
+    """One line per run, keyed (arm, seed, run); each baseline's best deployment lap as a dashed line
+    in the colour of the arm that learns on top of it (grey if none does)."""
+    arms = sorted({key[0] for key in curves})
+    colors = _colors(arms)
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    styles = ["-", "--", ":", "-."]
+    for key, curve in sorted(curves.items()):
+        if curve:
+            x, y = zip(*sorted(curve))
+            runs = sorted(k for k in curves if k[0] == key[0])
+            ax.plot(x, y, styles[runs.index(key) % 4], marker="o", ms=2, lw=1, color=colors[key[0]],
+                    label=key[0] if len(runs) == 1 else f"{key[0]}, seed {key[1]}")
+    for base, t in sorted(best_laps.items()):
+        arm = next((a for a in arms if base_of.get(a) == base), None)
+        ax.axhline(t, color=colors[arm] if arm else "grey", ls="--", lw=1.2, alpha=0.8, label=f"{base} best lap {t:.2f} s")
+    ax.set_xlabel("driving time [min] (the car's wall clock)")
+    ax.set_ylabel("clean lap time [s]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    ax.set_title(title)
+    return save_figure(fig, path)
+
+
+def band(curves: list[Curve], step_min: float = 0.5) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Mean, min and max over seeds on a grid of driving time. A seed's value at a grid point is the
+    mean of its clean laps in the step before it, else its last value; a seed counts from its
+    first clean lap on (the paper's lines start with the first clean lap)."""
+    end = max((x for c in curves for x, _ in c), default=0.0)
+    grid = np.arange(step_min, end + step_min, step_min)
+    values = np.full((len(curves), len(grid)), np.nan)
+    for i, curve in enumerate(curves):
+        x = np.array([p[0] for p in curve])
+        y = np.array([p[1] for p in curve])
+        last = np.nan
+        for j, g in enumerate(grid):
+            sel = (x > g - step_min) & (x <= g)
+            last = y[sel].mean() if sel.any() else last
+            values[i, j] = last
+    started = ~np.isnan(values).all(axis=0)
+    v = values[:, started]
+    return grid[started], np.nanmean(v, axis=0), np.nanmin(v, axis=0), np.nanmax(v, axis=0)
+
+
+def plot_training_band(path: Path, arms: dict[str, list[Curve]], title: str) -> Path:
+    """Per arm: the mean lap time over its seeds with the area between their min and max shaded (Fig. 6)."""
+    colors = _colors(sorted(arms))
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for arm, curves in sorted(arms.items()):
+        x, mean, lo, hi = band(curves)
+        if len(x):
+            ax.plot(x, mean, color=colors[arm], label=f"{arm} ({len(curves)} seeds)")
+            ax.fill_between(x, lo, hi, color=colors[arm], alpha=0.2)
+    ax.set_xlabel("driving time [min]")
+    ax.set_ylabel("clean lap time [s]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    return save_figure(fig, path)
+
+
+def plot_histograms(path: Path, panels: list[tuple[str, dict[int, list[float]], tuple[str, list[float]] | None]],
+                    title: str) -> Path:
+    """Stacked histograms of deployment lap times, one panel per policy group, one shade per seed;
+    the panel's baseline (name, lap times): its minimum (dashed) and mean (solid) lap time in orange."""
+    fig, axes = plt.subplots(len(panels), 1, figsize=(7, 2.6 * len(panels)), sharex=True, squeeze=False)
+    every = [t for _, seeds, base in panels for t in [*(t for laps in seeds.values() for t in laps), *(base[1] if base else [])]]
+    bins = np.linspace(min(every), max(every), 30) if every else 10
+    for ax, (name, seeds, base) in zip(axes[:, 0], panels):
+        shades = plt.get_cmap("Blues")(np.linspace(0.45, 0.95, max(len(seeds), 1)))
+        ax.hist([seeds[s] for s in sorted(seeds)], bins=bins, stacked=True, color=shades[:len(seeds)],
+                edgecolor="k", lw=0.4, label=[f"seed {s}" for s in sorted(seeds)])
+        if base and base[1]:
+            ax.axvline(min(base[1]), color="tab:orange", ls="--", label=f"{base[0]} min")
+            ax.axvline(float(np.mean(base[1])), color="tab:orange", ls="-", label=f"{base[0]} mean")
+        ax.set_ylabel("laps")
+        ax.set_title(name, fontsize=9)
+        ax.legend(fontsize=7)
+    axes[-1, 0].set_xlabel("lap time [s]")
+    fig.suptitle(title)
+    return save_figure(fig, path)

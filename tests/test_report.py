@@ -1,0 +1,179 @@
+"""pipeline.report on hand-made run directories with known laps: per-seed and combined rows, pooled
+baselines, violations, the ablation's last-minutes metrics across batteries, failed and incomplete runs."""
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from envs.laps import Lap
+from pipeline.metrics import deployment_metrics
+from pipeline.report import report
+
+CLEAN = 3  # deploy_cfg.clean_laps of the hand-made runs
+
+
+def config(controller="map", track="c_track", tires="turbo", seed=0, algo=(True, 3, True)) -> dict:
+    return {"controller": {"name": controller}, "track": {"name": track}, "tires": {"name": tires}, "seed": seed,
+            "rl": {"mode": "e2e" if controller == "none" else "residual"}, "deploy_cfg": {"clean_laps": CLEAN},
+            "algo": dict(zip(("async", "n_step", "hdra"), algo))}
+
+
+def write_laps(out: Path, laps: list[tuple[float, int]], extra: dict | None = None) -> dict:
+    """A deployment directory: laps.csv (a standing-start lap first, then the given (time, violations))
+    and summary.json with the protocol's metrics of those laps."""
+    out.mkdir(parents=True)
+    t, objs = 0.0, []
+    for i, (lap_time, violations) in enumerate([(12.0, 0), *laps]):
+        objs.append(Lap(i, t, t + lap_time, 1000.0 + t + lap_time, violations, 7.0, i == 0))
+        t += lap_time
+    with open(out / "laps.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["lap", "sim_time", "wall_time", "lap_time", "violation", "max_speed", "standing_start"])
+        for lap in objs:
+            w.writerow([lap.index, lap.t_end, lap.wall_end, lap.time, int(not lap.clean), lap.max_speed, int(lap.standing_start)])
+    m = deployment_metrics(objs, CLEAN)
+    summary = {**m, "verdict": "ok" if m["complete"] else "capped", **(extra or {})}
+    (out / "summary.json").write_text(json.dumps(summary))
+    return summary
+
+
+def make_run(root: Path, name: str, cfg: dict, deployments=(), baselines=(), batteries=(), events=(),
+             status="done") -> Path:
+    """A run directory as pipeline.train writes it. deployments: (label, track, dir, laps, T_min);
+    baselines: (controller, track, dir, laps); events: (wall_time, sim_time, event, lap_time, clean)."""
+    run = root / name
+    run.mkdir(parents=True)
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+    summary = {"controller": cfg["controller"]["name"], "track": cfg["track"]["name"], "tires": cfg["tires"]["name"],
+               "seed": cfg["seed"], "status": status, "started": 0.0, "finished": 600.0,
+               "train": {"minutes_driven": max([b["driven_after_s"] for b in batteries], default=0.0) / 60.0,
+                         "wall_s": 600.0},
+               "batteries": list(batteries), "deployments": [], "baselines": []}
+    for label, track, sub, laps, t in deployments:
+        summary["deployments"].append({**write_laps(run / sub, laps), "label": label, "track": track, "dir": sub,
+                                       "T_min": t})
+    for ctrl, track, sub, laps in baselines:
+        summary["baselines"].append({**write_laps(run / sub, laps), "controller": ctrl, "track": track, "dir": sub})
+    (run / "summary.json").write_text(json.dumps(summary))
+    with open(run / "events.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["wall_time", "sim_time", "env_step", "event", "lap_time", "clean", "max_speed", "psi_filter", "alpha"])
+        for wall, sim, event, lap_time, clean in events:
+            w.writerow([wall, sim, 0, event, lap_time, clean, "", 0.5, 1.0])
+    return run
+
+
+def row(md: str, name: str) -> list[str]:
+    """The cells of the table row named ``name`` (the first one)."""
+    line = next(line for line in md.splitlines() if line.startswith(f"| {name} |"))
+    return [c.strip() for c in line.strip("|").split("|")]
+
+
+@pytest.fixture
+def seeds_sweep(tmp_path) -> Path:
+    """RL-MAP, two seeds on the C-track (seed 0 with a violation before its third clean lap), MAP
+    deployed by both, one run that failed and one that was killed."""
+    root = tmp_path / "sweep"
+    make_run(root, "s0", config(seed=0), [("1 battery", "c_track", "deploy", [(10.0, 0), (10.4, 1), (10.2, 0), (10.1, 0)], 20.0)],
+             [("map", "c_track", "baseline", [(11.0, 0), (11.1, 0), (11.2, 0)])])
+    make_run(root, "s1", config(seed=1), [("1 battery", "c_track", "deploy", [(9.8, 0), (9.9, 0), (10.3, 0)], 21.0)],
+             [("map", "c_track", "baseline", [(11.3, 0), (10.9, 0), (11.0, 0)])])
+    failed = root / "s2"
+    failed.mkdir()
+    (failed / "config.yaml").write_text(yaml.safe_dump(config(seed=2)))
+    (failed / "failure.json").write_text(json.dumps({"error": "RuntimeError", "message": "acting process died\nmore"}))
+    make_run(root, "s3", config(seed=3), status="running")
+    return root
+
+
+def test_seed_rows_combined_row_and_pooled_baseline(seeds_sweep, tmp_path):
+    md = report(seeds_sweep, tmp_path / "out")
+    # per seed: the protocol's metrics (seed 0: its lap with a violation is not a clean lap but counts in n_bound)
+    assert row(md, "RL-MAP, seed 0")[1:7] == ["10.00", "10.20", "10.10", "0.100", "1", "4"]
+    assert row(md, "RL-MAP, seed 1")[1:7] == ["9.80", "10.30", "10.00", "0.265", "0", "3"]
+    # combined: statistics over the six clean laps pooled, violations and laps summed, T averaged
+    pooled = [10.0, 10.2, 10.1, 9.8, 9.9, 10.3]
+    assert row(md, "RL-MAP, combined")[1:9] == ["9.80", "10.30", f"{np.mean(pooled):.2f}",
+                                               f"{np.std(pooled, ddof=1):.3f}", "1", "7", "20.5", "ok"]
+    baseline = [11.0, 11.1, 11.2, 11.3, 10.9, 11.0]
+    assert row(md, "MAP baseline")[1:4] == ["10.90", "11.30", f"{np.mean(baseline):.2f}"]
+    assert (tmp_path / "out" / "report.md").read_text() == md
+    assert (tmp_path / "out" / "histograms_c_track_turbo.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_failed_and_incomplete_runs_are_listed_not_aggregated(seeds_sweep, tmp_path):
+    md = report(seeds_sweep, tmp_path / "out")
+    assert "4 runs: 2 done, 1 failed, 1 incomplete" in md
+    failed = row(md, "s2")
+    assert failed[1] == "failed" and failed[5] == "2" and failed[-1] == "RuntimeError: acting process died"
+    assert row(md, "s3")[1] == "incomplete"
+    assert "seed 2" not in md and "seed 3" not in md
+
+
+def test_transfer_and_battery_stages_get_their_own_rows_per_track(tmp_path):
+    root = tmp_path / "sweep"
+    for seed in (0, 1):
+        make_run(root, f"t{seed}", config(seed=seed), [
+            ("1 battery", "c_track", "deploy_1_battery", [(9.0, 0)] * 3, 20.0),
+            ("zero-shot", "y_track", "deploy_zero_shot", [(8.5, 2), (8.0, 0), (8.2, 0), (8.4, 0)], 0.0),
+            ("few-shot", "y_track", "deploy", [(7.8, 0), (7.9, 0), (7.7, 0)], 20.0)],
+            [("map", "c_track", "baseline", [(10.0, 0)] * 3), ("map", "y_track", "baseline_map_y_track", [(8.6, 0)] * 3)])
+    md = report(root, tmp_path / "out")
+    c, y = md.index("### c_track, turbo tires"), md.index("### y_track, turbo tires")
+    assert row(md[c:], "RL-MAP (1 battery), combined")[1] == "9.00"
+    assert row(md[y:], "RL-MAP (zero-shot), combined")[1:6] == ["8.00", "8.40", "8.20", "0.179", "4"]
+    assert row(md[y:], "RL-MAP (few-shot), combined")[1:4] == ["7.70", "7.90", "7.80"]
+    assert row(md[y:], "MAP baseline")[1] == "8.60"
+    assert (tmp_path / "out" / "histograms_y_track_turbo.png").is_file()
+
+
+def test_ablation_window_covers_the_last_minutes_of_driving_across_batteries(tmp_path):
+    """Two batteries of 120 s: the second battery's car clock starts again at 0, so its events at
+    sim 40-110 s are at 160-230 s of driving; the last 3 minutes are 60-240 s."""
+    root = tmp_path / "sweep"
+    batteries = [{"number": 1, "track": "c_track", "driven_before_s": 0.0, "driven_after_s": 120.0, "wall_start": 100.0},
+                 {"number": 2, "track": "c_track", "driven_before_s": 120.0, "driven_after_s": 240.0, "wall_start": 200.0}]
+    events = [(110.0, 30.0, "lap", 12.0, 1),      # 30 s of driving: before the window
+              (115.0, 50.0, "violation", "", ""),  # 50 s: before the window
+              (120.0, 70.0, "lap", 11.0, 1),      # 70 s: in
+              (210.0, 40.0, "violation", "", ""),  # 160 s: in
+              (220.0, 60.0, "lap", 10.5, 0),      # 180 s: in, a lap with a violation
+              (230.0, 110.0, "lap", 10.0, 1)]     # 230 s: in
+    make_run(root, "hdra", config("none", seed=0), batteries=batteries, events=events)
+    make_run(root, "td1", config("none", seed=0, algo=(True, 1, False)), batteries=batteries[:1],
+             events=[(110.0, 70.0, "lap", 13.0, 1), (111.0, 75.0, "violation", "", "")])
+    md = report(root, tmp_path / "out")
+    assert row(md, "E2E, HDRA+TD3, Async")[1:8] == ["10.00", "11.00", "10.50", "0.707", "3.0", "1.0", "1"]
+    # a 2-minute run: its whole driving is within the window
+    assert row(md, "E2E, TD1, Async")[1:8] == ["13.00", "13.00", "13.00", "—", "1.0", "1.0", "1"]
+    assert (tmp_path / "out" / "training_c_track_turbo.png").is_file()
+
+
+def test_a_directory_without_runs_is_a_clear_error(tmp_path):
+    (tmp_path / "empty").mkdir()
+    for target, message in ((tmp_path / "empty", "no run directories"), (tmp_path / "missing", "is not a directory")):
+        out = subprocess.run([sys.executable, "-m", "pipeline.report", str(target)], capture_output=True, text=True)
+        assert out.returncode != 0 and message in out.stderr, out.stderr
+
+
+def test_several_sweeps_make_one_markdown_file_whose_figures_resolve(seeds_sweep, tmp_path):
+    other = tmp_path / "other"
+    make_run(other, "pp", config("pp"), [("1 battery", "c_track", "deploy", [(9.5, 0)] * 3, 20.0)],
+             [("pp", "c_track", "baseline", [(10.6, 0)] * 3)])
+    markdown = tmp_path / "docs" / "RESULTS.md"
+    out = subprocess.run([sys.executable, "-m", "pipeline.report", str(seeds_sweep), str(other), "--out",
+                          str(tmp_path / "figures"), "--markdown", str(markdown), "--title", "Results"],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    md = markdown.read_text()
+    assert md.startswith("# Results") and md.count("\n## Report: ") == 2
+    assert "| RL-MAP, combined |" in md and "| RL-PP |" in md and "| PP baseline |" in md
+    links = [line.split("](")[1].rstrip(")") for line in md.splitlines() if line.startswith("![")]
+    assert links and all((markdown.parent / link).is_file() for link in links)
