@@ -1,6 +1,7 @@
 """ROS 2 round trip over real DDS (Fast DDS on loopback): the simulator bridge publishes odometry
 (50 Hz) and scans (40 Hz), the ROS car receives them and a Pure Pursuit controller on it sends drive
-commands back at 40 Hz. Reports per topic the messages sent and received and the latency
+commands back at 40 Hz. Reports per topic the messages received, the missing ones (gaps in the
+publisher's stamp grid; for commands: published vs received by the sim node) and the latency
 (receipt time minus header stamp; both ends share the machine's clock).
 
     bash scripts/netns.sh .venv/bin/python -m benchmarks.ros_roundtrip [--seconds 20] [--json]
@@ -50,14 +51,22 @@ def stop_sim_node(proc: subprocess.Popen, timeout: float = 15.0) -> str:
     return out
 
 
-def _latency(ages) -> dict:
-    a = 1e3 * np.asarray(ages, dtype=float)
-    return {"median_ms": float(np.median(a)), "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
+def _topic(arrivals: np.ndarray, period: float) -> dict:
+    """Count, loss (gaps in the publisher's stamp grid) and latency of (stamp, age) arrivals."""
+    stamps = np.unique(arrivals[:, 0])
+    missing = int(np.maximum(np.round(np.diff(stamps) / period) - 1, 0).sum())
+    a = 1e3 * arrivals[:, 1]
+    return {"received": len(stamps), "missing": missing, "median_ms": float(np.median(a)),
+            "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
 
 
 def measure(seconds: float = 20.0, domain_id: int = 42, odom_rate_hz: float = 50.0, scan_rate_hz: float = 40.0,
-            control_rate_hz: float = 40.0) -> dict:
-    """Run the sim node and a PP-driven ROS car for ``seconds``; counts and latencies per topic."""
+            control_rate_hz: float = 40.0, qos: dict | None = None) -> dict:
+    """Run the sim node and a PP-driven ROS car for ``seconds``; counts and latencies per topic.
+
+    ``qos``: the car's QoS (``env.ros.qos`` entries; default conf/env/ros.yaml's: best effort, keep
+    last 5 for odometry and scans, which drops the oldest samples when the car's process lags).
+    """
     from controllers.pure_pursuit import PurePursuit
     from envs.ros.car import RosCar
     from envs.ros.config import RosConfig
@@ -72,24 +81,27 @@ def measure(seconds: float = 20.0, domain_id: int = 42, odom_rate_hz: float = 50
         sim = start_sim_node(f"odom_rate_hz={odom_rate_hz}", f"scan_rate_hz={scan_rate_hz}", domain_id=domain_id,
                              stats=stats_file)
         try:
-            car = RosCar(RosConfig(domain_id=domain_id, wait_for_data_s=60.0), VehicleParams())
+            # a 1 s staleness limit: this measures the transport; a scheduling hiccup of a loaded
+            # machine shows in the latency percentiles instead of stopping the measurement
+            cfg = RosConfig.from_mapping({"domain_id": domain_id, "wait_for_data_s": 60.0, "stale_odom_s": 1.0,
+                                          "qos": qos or {}})
+            car = RosCar(cfg, VehicleParams())
         except BaseException:
             print(stop_sim_node(sim)[-3000:], file=sys.stderr)
             raise
         try:
             controller = PurePursuit(track.raceline)
             time.sleep(0.5)  # let discovery settle in both directions before counting
-            for q in car.arrival_age.values():
+            for q in car.arrivals.values():
                 q.clear()
-            rx0, pub0 = dict(car.received), car.published
+            pub0 = car.published
             dt, t_next = 1.0 / control_rate_hz, car.now()
             t_end = t_next + seconds
             while t_next < t_end:
                 car.send(*controller(car.state(), car.scan()))
                 t_next += dt
                 car.advance_to(t_next)
-            rx = {k: car.received[k] - rx0[k] for k in rx0}
-            ages = {k: list(v) for k, v in car.arrival_age.items()}
+            arrivals = {k: np.array(v).reshape(-1, 2) for k, v in car.arrivals.items()}
             car.stop()
             sent = car.published - pub0
         finally:
@@ -99,8 +111,8 @@ def measure(seconds: float = 20.0, domain_id: int = 42, odom_rate_hz: float = 50
         sim_stats = json.loads(stats_file.read_text())
     return {
         "seconds": seconds,
-        "odom": {"expected": round(seconds * odom_rate_hz), "received": rx["odom"], **_latency(ages["odom"])},
-        "scan": {"expected": round(seconds * scan_rate_hz), "received": rx["scan"], **_latency(ages["scan"])},
+        "odom": _topic(arrivals["odom"], 1.0 / odom_rate_hz),
+        "scan": _topic(arrivals["scan"], 1.0 / scan_rate_hz),
         "drive": {"sent": sent, "total_sent": car.published, "received_by_sim": sim_stats["commands"],
                   "median_ms": sim_stats.get("command_latency_median_ms"),
                   "p99_ms": sim_stats.get("command_latency_p99_ms")},
@@ -120,7 +132,7 @@ def main() -> None:
         return
     for topic in ("odom", "scan", "drive"):
         m = r[topic]
-        count = (f"{m['received']}/{m['expected']} received" if topic != "drive"
+        count = (f"{m['received']} received, {m['missing']} missing" if topic != "drive"
                  else f"{m['received_by_sim']}/{m['total_sent']} received")
         print(f"{topic:5s} {count}, latency median {m['median_ms']:.2f} ms, p99 {m['p99_ms']:.2f} ms")
     print(r["machine"])

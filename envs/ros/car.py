@@ -64,10 +64,10 @@ class RosCar(Car):
         self._halt_when: Callable[[], str | None] | None = None
         self._last_cmd: tuple[float, float, float] | None = None  # (car time, steer, speed)
         self._closed = False
-        #: receive counts and ages at arrival (ROS time now - header stamp) [s], per topic
+        #: per topic: messages received, and (header stamp, age at arrival = now - stamp) of the latest ones [s]
         self.received = {"odom": 0, "scan": 0}
         self.published = 0  # drive commands published (stops included)
-        self.arrival_age = {"odom": deque(maxlen=100_000), "scan": deque(maxlen=100_000)}
+        self.arrivals = {"odom": deque(maxlen=100_000), "scan": deque(maxlen=100_000)}
         self._ros = NodeThread(cfg.node_name, cfg.use_sim_time, cfg.domain_id)
         self.t0 = 0.0 if cfg.use_sim_time else self._ros.seconds()
         node = self._ros.node
@@ -89,7 +89,7 @@ class RosCar(Car):
         with self._lock:
             self._odom = st
             self.received["odom"] += 1
-            self.arrival_age["odom"].append(self.now() - st.t)
+            self.arrivals["odom"].append((st.t, self.now() - st.t))
         if not st.is_finite():
             self._trip(f"non-finite odometry on {self.cfg.topics.odom}: {st}")
 
@@ -98,7 +98,7 @@ class RosCar(Car):
         with self._lock:
             self._scan = scan
             self.received["scan"] += 1
-            self.arrival_age["scan"].append(self.now() - scan.t)
+            self.arrivals["scan"].append((scan.t, self.now() - scan.t))
 
     def _watchdog(self) -> None:
         if self._halt_when is not None and self._halted is None:

@@ -71,19 +71,20 @@ class SimBridge:
         if latency is not None:
             self.stats["command_latency_s"].append(latency)
 
-    def step(self, t: float, publish_scan: bool) -> None:
+    def step(self, t: float, publish_odom: bool, publish_scan: bool) -> None:
         """Advance the simulation to ``t`` and publish what the car's sensors see then."""
         with self._lock:
             self.car.advance_to(t)
-            st = self.car.state()
+            st = self.car.state() if publish_odom else None
             scan = self.car.scan() if publish_scan else None
         stamp = self.t_base + t
         if self._clock_pub is not None:
             msg = self._clock_msg()
             msg.clock = self._msgs.to_time(stamp)
             self._clock_pub.publish(msg)
-        self._odom_pub.publish(self._msgs.state_to_odom(st, stamp, self.cfg.map_frame, self.cfg.base_frame))
-        self.stats["odom"] += 1
+        if st is not None:
+            self._odom_pub.publish(self._msgs.state_to_odom(st, stamp, self.cfg.map_frame, self.cfg.base_frame))
+            self.stats["odom"] += 1
         if scan is not None:
             lid = self.car.lidar.cfg
             self._scan_pub.publish(self._msgs.scan_to_msg(scan, stamp, "laser", lid.min_range, lid.max_range,
@@ -91,18 +92,22 @@ class SimBridge:
             self.stats["scan"] += 1
 
     def run(self, duration: float | None = None) -> None:
-        """Step at the odometry rate on the wall clock until ``duration`` [s] or an exception (Ctrl-C, SIGTERM)."""
-        wall0, k, next_scan = time.monotonic(), 0, 0.0
-        while duration is None or k * self.odom_period < duration * self.rate:
-            k += 1
-            t = k * self.odom_period
+        """Publish odometry and scans at their rates on the wall clock (``rate`` times faster with /clock)
+        until ``duration`` [s of wall time] or an exception (Ctrl-C, SIGTERM)."""
+        wall0, k_odom, k_scan = time.monotonic(), 1, 1
+        has_lidar = self.car.lidar is not None
+        while True:
+            t_odom, t_scan = k_odom * self.odom_period, k_scan * self.scan_period if has_lidar else float("inf")
+            t = min(t_odom, t_scan)
+            if duration is not None and t > duration * self.rate:
+                return
             wait = wall0 + t / self.rate - time.monotonic()
             if wait > 0:
                 time.sleep(wait)
-            scan_due = self.car.lidar is not None and t >= next_scan - 1e-9
-            if scan_due:
-                next_scan += self.scan_period
-            self.step(t, scan_due)
+            odom_due, scan_due = t_odom <= t + 1e-9, t_scan <= t + 1e-9
+            self.step(t, odom_due, scan_due)
+            k_odom += odom_due
+            k_scan += scan_due
 
     def close(self) -> None:
         self._ros.close()
