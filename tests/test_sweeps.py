@@ -114,6 +114,7 @@ def test_every_experiment_composes_and_sweeps_what_the_paper_does(composed):
     assert (sync.minutes, sync.deploy, sync.algo["async"], sync.algo.n_step, sync.algo.hdra) == (40.0, False, False, 3, True)
     tpu = composed("+experiment=seeds", "+variant=c_track_tpu")
     assert (tpu.track.name, tpu.tires.name, list(tpu.references)) == ("c_track", "tpu", ["mpc"])
+    assert list(composed("+experiment=seeds", "+variant=c_track_tpu", "seed=2").references) == []  # MPC once per condition
 
 
 def test_local_launcher_caps_parallel_runs_to_the_cores(composed):
