@@ -24,7 +24,7 @@ def _colors(names: list[str]) -> dict[str, tuple]:
 def plot_training_curves(path: Path, curves: dict[tuple[str, int, str], Curve], best_laps: dict[str, float],
                          base_of: dict[str, str], title: str) -> Path:
     """One line per run, keyed (arm, seed, run); each baseline's best deployment lap as a dashed line
-    in the colour of the arm that learns on top of it (grey if none does)."""
+    in the colour of the arm that learns on top of it (RL-<base> first; grey if none does)."""
     arms = sorted({key[0] for key in curves})
     colors = _colors(arms)
     fig, ax = plt.subplots(figsize=(8, 4.5))
@@ -36,7 +36,7 @@ def plot_training_curves(path: Path, curves: dict[tuple[str, int, str], Curve], 
             ax.plot(x, y, styles[runs.index(key) % 4], marker="o", ms=2, lw=1, color=colors[key[0]],
                     label=key[0] if len(runs) == 1 else f"{key[0]}, seed {key[1]}")
     for base, t in sorted(best_laps.items()):
-        arm = next((a for a in arms if base_of.get(a) == base), None)
+        arm = f"RL-{base}" if f"RL-{base}" in arms else next((a for a in arms if base_of.get(a) == base), None)
         ax.axhline(t, color=colors[arm] if arm else "grey", ls="--", lw=1.2, alpha=0.8, label=f"{base} best lap {t:.2f} s")
     ax.set_xlabel("driving time [min] (the car's wall clock)")
     ax.set_ylabel("clean lap time [s]")
