@@ -118,3 +118,26 @@ def test_paused_simulator_stops_the_car_and_truncates_the_episode(ros_env):
     env.reset()  # waits for fresh odometry
     _, _, _, truncated, info = env.step(zero)
     assert not truncated and not info["car_fault"]
+
+
+def test_use_sim_time_follows_the_simulators_clock(ros):  # noqa: F811
+    """With ``use_sim_time`` the car's time is the simulator's /clock: here twice the wall clock."""
+    from envs.ros.car import RosCar
+    from envs.ros.config import RosConfig
+
+    domain = DOMAIN + 2
+    sim = start_sim_node("clock=true", "rate=2", domain_id=domain)
+    try:
+        car = RosCar(RosConfig(domain_id=domain, use_sim_time=True, wait_for_data_s=60.0))
+        try:
+            wall0, t0 = time.monotonic(), car.now()
+            for k in range(1, 41):  # one second of simulated driving at 40 Hz
+                car.send(0.0, 1.0)
+                car.advance_to(t0 + 0.025 * k)
+                assert abs(car.state().t - car.now()) < 0.1
+            wall = time.monotonic() - wall0
+            assert 0.35 < wall < 1.0, f"1 s of /clock took {wall:.2f} s of wall time"
+        finally:
+            car.close()
+    finally:
+        stop_sim_node(sim)
