@@ -99,6 +99,38 @@ def baseline_runs(cfg: dict, run_dir: Path, track: str, summary: dict) -> dict:
     return out
 
 
+BATTERY_KEYS = ("driven_before_s", "driven_after_s", "wall_start", "wall_end", "env_steps", "updates", "updates_per_s",
+                "env_steps_per_s", "utd", "trainer_died")
+
+
+def drive_battery(cfg: dict, run_dir: Path, stage: stages.Battery, summary: dict) -> None:
+    """Train one battery and record it, with the run's training totals so far."""
+    log.info("battery %d on %s", stage.number, stage.track)
+    train = train_battery(stages.on_track(cfg, stage.track), run_dir, resume=stage.number > 1)
+    summary["batteries"].append({"number": stage.number, "track": stage.track, **{k: train.get(k) for k in BATTERY_KEYS}})
+    summary["train"] = {"minutes_driven": train["driven_after_s"] / 60.0, "env_steps": train["env_steps"],
+                        "updates": train["updates"], "wall_s": summary.get("train", {}).get("wall_s", 0.0),
+                        **{k: train.get(k) for k in ("updates_per_s", "env_steps_per_s", "utd")},
+                        "trainer_died": any(b.get("trainer_died") for b in summary["batteries"])}
+
+
+def deploy_stage(cfg: dict, run_dir: Path, stage: stages.Deployment, summary: dict) -> None:
+    """Deploy the policy (and, once per track, the baselines) and record it; T is the training on that track."""
+    log.info("deployment %s on %s", stage.label, stage.track)
+    base = baseline_config(cfg)["name"]
+    bases = baseline_runs(cfg, run_dir, stage.track, summary) if cfg["baseline"] else {}
+    best = run_dir / bases[base]["dir"] / "best_lap.npz" if bases else None
+    reference = LapProfile.load(best) if best is not None and best.is_file() else None
+    driven = sum(b["driven_after_s"] - b["driven_before_s"] for b in summary["batteries"] if b["track"] == stage.track)
+    metrics = deploy_trained(stages.on_track(cfg, stage.track), run_dir, run_dir / "learner" / "checkpoint.pt",
+                             reference, run_dir / stage.dir)
+    summary["deployments"].append({"label": stage.label, "track": stage.track, "dir": stage.dir, **metrics,
+                                   "T_min": driven / 60.0})
+    summary["policy"] = summary["deployments"][-1]
+    if bases:
+        summary["baseline"] = bases[base]
+
+
 def run(cfg: DictConfig, run_dir: Path, summary: dict) -> dict:
     """Drive the run's batteries and deployments (``pipeline.stages.plan``), recording each in summary.json."""
     plain = OmegaConf.to_container(cfg, resolve=True)
@@ -116,38 +148,15 @@ def run(cfg: DictConfig, run_dir: Path, summary: dict) -> dict:
     (run_dir / FAILURE).unlink(missing_ok=True)  # a resumed run's earlier failure is history now
     if plain["transfer_track"] is not None:
         stages.group_config("track", plain["transfer_track"])  # an unknown track fails now, not after a battery
-    base_name = baseline_config(plain)["name"]
     if plain["baseline"]:
-        summary["baseline"] = baseline_runs(plain, run_dir, plain["track"]["name"], summary)[base_name]
+        summary["baseline"] = baseline_runs(plain, run_dir, plain["track"]["name"], summary)[baseline_config(plain)["name"]]
     write_json(run_dir / SUMMARY, summary)
     for stage in stages.plan(plain["track"]["name"], plain["batteries"], plain["transfer_track"], plain["deploy"],
                              history):
-        cfg_here = stages.on_track(plain, stage.track)
         if isinstance(stage, stages.Battery):
-            log.info("battery %d on %s", stage.number, stage.track)
-            train = train_battery(cfg_here, run_dir, resume=stage.number > 1)
-            summary["batteries"].append({"number": stage.number, "track": stage.track, **{k: train.get(k) for k in (
-                "driven_before_s", "driven_after_s", "wall_start", "wall_end", "env_steps", "updates",
-                "updates_per_s", "env_steps_per_s", "utd", "trainer_died")}})
-            summary["train"] = {
-                "minutes_driven": train["driven_after_s"] / 60.0, "env_steps": train["env_steps"],
-                "updates": train["updates"], "wall_s": wall_before + time.time() - t0,
-                "updates_per_s": train.get("updates_per_s"), "env_steps_per_s": train.get("env_steps_per_s"),
-                "utd": train.get("utd"),
-                "trainer_died": any(b.get("trainer_died") for b in summary["batteries"])}
+            drive_battery(plain, run_dir, stage, summary)
         else:
-            log.info("deployment %s on %s", stage.label, stage.track)
-            bases = baseline_runs(plain, run_dir, stage.track, summary) if plain["baseline"] else {}
-            best = run_dir / bases[base_name]["dir"] / "best_lap.npz" if bases else None
-            reference = LapProfile.load(best) if best is not None and best.is_file() else None
-            driven = sum(b["driven_after_s"] - b["driven_before_s"] for b in summary["batteries"] if b["track"] == stage.track)
-            metrics = deploy_trained(cfg_here, run_dir, run_dir / "learner" / "checkpoint.pt", reference,
-                                     run_dir / stage.dir)
-            summary["deployments"].append({"label": stage.label, "track": stage.track, "dir": stage.dir,
-                                           **metrics, "T_min": driven / 60.0})
-            summary["policy"] = summary["deployments"][-1]
-            if bases:
-                summary["baseline"] = bases[base_name]
+            deploy_stage(plain, run_dir, stage, summary)
         summary["train"]["wall_s"] = wall_before + time.time() - t0
         write_json(run_dir / SUMMARY, summary)
     summary.update({"status": "done", "finished": time.time()})
