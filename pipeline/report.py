@@ -30,11 +30,7 @@ from omegaconf import OmegaConf
 from pipeline import aggregate
 from pipeline.aggregate import Deployment
 from pipeline.evaluate import format_table
-from pipeline.report_plots import (
-    plot_histograms,
-    plot_training_band,
-    plot_training_curves,
-)
+from pipeline.report_plots import plot_histograms, plot_training_band, plot_training_curves
 from pipeline.runs import Run, find_runs
 from pipeline.training import baseline_config
 

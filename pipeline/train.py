@@ -30,21 +30,8 @@ from omegaconf import DictConfig, OmegaConf
 from pipeline import stages
 from pipeline.evaluate import format_table
 from pipeline.plots import LapProfile, plot_training
-from pipeline.runs import (
-    FAILURE,
-    SUMMARY,
-    read_events,
-    read_json,
-    write_failure,
-    write_json,
-)
-from pipeline.training import (
-    baseline_config,
-    deploy_controller,
-    deploy_trained,
-    policy_name,
-    train_battery,
-)
+from pipeline.runs import FAILURE, SUMMARY, read_events, read_json, write_failure, write_json
+from pipeline.training import baseline_config, deploy_controller, deploy_trained, policy_name, train_battery
 
 log = logging.getLogger("pipeline.train")
 

@@ -13,15 +13,7 @@ from collectors.transforms import HDRA
 from losses.nstep_sac import make_actor_critic
 from pipeline.deploy import deploy_policy, deterministic_policy
 from pipeline.evaluate import run_protocol, write_run
-from pipeline.factory import (
-    make_car,
-    make_controller,
-    make_rl_config,
-    make_rl_env,
-    make_tires,
-    make_track,
-    make_vehicle,
-)
+from pipeline.factory import make_car, make_controller, make_rl_config, make_rl_env, make_tires, make_track, make_vehicle
 from pipeline.learner import LearnerConfig, load_checkpoint, run_async, run_sync
 from pipeline.monitoring import TrainingMonitor
 from pipeline.plots import LapProfile
