@@ -89,7 +89,8 @@ def plot_histograms(path: Path, panels: list[tuple[str, dict[int, list[float]], 
     the panel's baseline (name, lap times): its minimum (dashed) and mean (solid) lap time in orange."""
     fig, axes = plt.subplots(len(panels), 1, figsize=(7, 2.6 * len(panels)), sharex=True, squeeze=False)
     every = [t for _, seeds, base in panels for t in [*(t for laps in seeds.values() for t in laps), *(base[1] if base else [])]]
-    bins = np.linspace(min(every), max(every), 30) if every else 10
+    lo, hi = (min(every), max(every)) if every else (0.0, 1.0)
+    bins = np.linspace(lo - 0.05, hi + 0.05, 30) if hi - lo < 0.1 else np.linspace(lo, hi, 30)
     for ax, (name, seeds, base) in zip(axes[:, 0], panels):
         shades = plt.get_cmap("Blues")(np.linspace(0.45, 0.95, max(len(seeds), 1)))
         ax.hist([seeds[s] for s in sorted(seeds)], bins=bins, stacked=True, color=shades[:len(seeds)],
