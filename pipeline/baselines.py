@@ -1,7 +1,10 @@
 """Regenerate BASELINES.md: every classical controller through the deployment protocol on the
 paper's three conditions (C-track Turbo, C-track TPU, Y-track Turbo).
 
-    python -m pipeline.baselines [--controllers pp map ftg] [--out BASELINES.md]
+    python -m pipeline.baselines [--controllers pp map ftg mpc mpc:speed_scale=1.0] [--out BASELINES.md]
+
+A controller spec is a config name, optionally followed by ``:key=value,...`` overrides of its
+config group (a variant gets its own row and run directory).
 
 Run directories go to ``outputs/baselines/<track>_<tires>/<controller>``.
 """
@@ -43,8 +46,14 @@ a residual policy can learn to use. Commands and results of the tuning:
   v_max 6.0 (6.25 is ~0.2 s faster but fails on 2 of 64 unseen-track runs), track_width 1.6, bubble_speed_gain 3.0,
   steer_rate_limit 0.2; deepest point of the largest gap as the target. Still clean at -10 % grip
   (`python -m pipeline.tune --controller ftg --mu-scales 0.9 1.0 --grid v_max=5.5,6.0`, Turbo and TPU).
+- MPC (the reference, `controllers/mpc.py`: curvilinear single-track Pacejka model, CasADi + IPOPT, 1 s horizon,
+  soft boundary constraints): the same clean-at-nominal-and-at-−10 %-grip rule over its reference speed scale and
+  weights (history in `conf/controller/mpc.yaml`) -> speed_scale 1.12, w_v 0.3. Note the asymmetry: the MPC tracks a
+  reference 12 % above the planned profile, while MAP and PP keep the plan (`speed_scale <= 1`), because the MPC is the
+  strongest classical reference the paper compares against and is not a residual base; it is tuned for its own
+  fastest clean laps, the residual bases for a plan a residual policy then improves on.
 
-Reading: MAP is the fastest and most repeatable controller in every condition, PP is slower at the limit (its
+Reading: of the residual bases, MAP is the fastest and most repeatable in every condition, PP is slower at the limit (its
 geometric steering ignores tire slip: it needs speed_scale 0.95 to stay clean), FTG is the least repeatable
 (σ ~0.05 s against a few ms) and the slowest on Turbo tires. On the C-track with TPU tires FTG comes within 0.05 s
 of MAP and beats PP: both pursuit controllers follow a speed profile planned at 85 % of the (lower) TPU grip, while
@@ -52,12 +61,33 @@ FTG's speed tiers, tuned on Turbo where its reactions and not the grip limit it,
 stay clean there (also at -10 % grip). PP suffers most on TPU: the softer cornering curve means more slip than its
 no-slip geometry assumes. The paper measured FTG on Turbo tires only. The simulator's lap times are more repeatable
 than the real car's (MAP σ 0.06 s on the real car, a few ms here): its noise is only sensor and estimate noise.
+
+The MPC, tuned for its own fastest clean laps (a reference 12 % above the plan), is the fastest classical controller
+in every condition here, about 9-10 % faster than MAP and at the level of RL-MAP after one battery (RESULTS.md),
+with a larger spread than MAP (σ 0.03-0.08 s; some of its solves stop at the iteration limit). Held to the planned
+profile (`MPC (speed_scale=1.0)`) it matches MAP within 1.5 %: both track the same plan with the same exact model.
+The paper found the opposite on the real car (MPC slowest on Turbo, 11.95 s against MAP's 10.50 s, fastest only on
+TPU against MAP) and attributes it to sim-to-real mismatch (unmodelled delays, sensor noise, embedded compute) that
+made its MPC conservative; this simulator's car is the MPC's own model, so none of that is present. The comparison
+that carries over to the car is therefore RL-MAP against MAP at the same plan; the MPC rows show what a model-exact
+optimiser gets out of the same car, not how an MPC ranks on a real one. Solve times: BENCHMARKS.md.
 """
+
+
+def parse_spec(spec: str) -> tuple[list[str], str]:
+    """``"mpc:speed_scale=1.0"`` -> (Hydra overrides, row label ``"MPC (speed_scale=1.0)"``)."""
+    name, _, params = spec.partition(":")
+    pairs = [p for p in params.split(",") if p]
+    bad = [p for p in pairs if "=" not in p]
+    if not name or bad:
+        raise SystemExit(f"controller spec {spec!r}: expected name[:key=value,...]")
+    label = name.upper() + (f" ({', '.join(pairs)})" if pairs else "")
+    return [f"controller={name}"] + [f"controller.{p}" for p in pairs], label
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--controllers", nargs="+", default=["pp", "map", "ftg"])
+    ap.add_argument("--controllers", nargs="+", default=["pp", "map", "ftg", "mpc", "mpc:speed_scale=1.0"])
     ap.add_argument("--out", default="BASELINES.md")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
@@ -66,12 +96,13 @@ def main() -> None:
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         for track, tires in CONDITIONS:
             rows = []
-            for ctrl in args.controllers:
-                cfg = compose("evaluate", overrides=[f"controller={ctrl}", f"track={track}", f"tires={tires}", f"seed={args.seed}"])
-                run_dir = Path("outputs/baselines") / f"{track}_{tires}" / ctrl
+            for spec in args.controllers:
+                overrides, label = parse_spec(spec)
+                cfg = compose("evaluate", overrides=overrides + [f"track={track}", f"tires={tires}", f"seed={args.seed}"])
+                run_dir = Path("outputs/baselines") / f"{track}_{tires}" / spec.replace(":", "_").replace(",", "_")
                 summary = evaluate_config(cfg, run_dir)
-                rows.append((ctrl.upper(), summary))
-                print(f"{track} {tires} {ctrl}: t_mean {summary['t_mean']} n_bound {summary['n_bound']} {summary['verdict']}", flush=True)
+                rows.append((label, summary))
+                print(f"{track} {tires} {label}: t_mean {summary['t_mean']} n_bound {summary['n_bound']} {summary['verdict']}", flush=True)
             sections.append(format_table(rows, f"## {track}, {tires} tires\n"))
     command = "python -m pipeline.baselines " + " ".join(f"--controllers {' '.join(args.controllers)}".split())
     text = HEADER.format(command=command, date=time.strftime("%Y-%m-%d"), wall=time.time() - t0)
