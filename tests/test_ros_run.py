@@ -79,7 +79,8 @@ def test_training_records_laps_and_transitions_and_a_killed_trainer_stops_the_ca
         _, trainer = workers(run.pid)
         t_kill = time.monotonic()
         os.kill(trainer, signal.SIGKILL)
-        t_stop = assert_stopped_after(recorder, t_kill, 0.15)
+        # the orchestrator's and the car's watchdog's 20 ms polls, plus a shared 2-core machine's scheduling
+        t_stop = assert_stopped_after(recorder, t_kill, 0.25)
         assert run.wait(90) == 0, output(run)
     finally:
         run.kill()

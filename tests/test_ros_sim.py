@@ -14,7 +14,7 @@ from omegaconf import OmegaConf
 
 from benchmarks.ros_roundtrip import measure, start_sim_node, stop_sim_node
 from pipeline.factory import CONF_DIR, make_rl_env
-from tests.rosutil import DriveRecorder, ros  # noqa: F401  (the ros fixture)
+from tests.rosutil import DriveRecorder, ros, wait_until  # noqa: F401  (the ros fixture)
 
 DOMAIN = 31
 
@@ -107,8 +107,7 @@ def test_paused_simulator_stops_the_car_and_truncates_the_episode(ros_env):
             if truncated:
                 break
         assert truncated and not terminated and info["car_fault"]
-        t_stop = recorder.first_stop_after(paused_at[0])
-        assert t_stop is not None
+        t_stop = wait_until(lambda: recorder.first_stop_after(paused_at[0]), 2.0, "a stop after the pause")
         late = t_stop - paused_at[0]
         assert late < env.car.cfg.stale_odom_s + 0.08, f"stop {1e3 * late:.0f} ms after the simulator paused"
         time.sleep(0.2)
