@@ -111,3 +111,34 @@ def test_a_killed_acting_process_leaves_a_stop_as_the_last_command(bridge, tmp_p
     time.sleep(0.3)
     last = recorder.since(t_kill)[-1]
     assert (last[1], last[2]) == (0.0, 0.0)
+
+
+def test_deploy_drives_a_checkpoint_and_ends_with_a_stop(bridge, tmp_path):
+    import torch
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from losses.nstep_sac import make_actor_critic
+    from pipeline.factory import CONF_DIR
+
+    _, recorder = bridge
+    trained = tmp_path / "trained"
+    (trained / "learner").mkdir(parents=True)
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        OmegaConf.save(compose("ros_run"), trained / "config.yaml")  # a training run's directory ...
+    actor, _ = make_actor_critic(129, 2, (256, 256))
+    torch.save({"actor": actor.state_dict()}, trained / "learner" / "checkpoint.pt")  # ... with its checkpoint
+    out = tmp_path / "deploy_run"
+    t0 = time.monotonic()
+    run = start_run(out, "task=deploy", f"run_dir={trained}", "deploy_cfg.max_time=5", "deploy_cfg.clean_laps=1")
+    try:
+        assert run.wait(120) == 0, output(run)
+    finally:
+        run.kill()
+    assert "deployment of" in output(run)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["checkpoint"] == str(trained / "learner" / "checkpoint.pt")
+    assert (out / "deploy" / "summary.json").is_file() and (out / "deploy" / "laps.csv").is_file()
+    driven = recorder.since(t0)
+    assert sum(v > 0.5 for _, _, v in driven) > 100, "the policy did not drive the car"
+    assert driven[-1][1:] == (0.0, 0.0)
