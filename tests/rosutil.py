@@ -18,7 +18,7 @@ def ros():
     try:
         require_ros()
     except RosUnavailable as e:
-        pytest.skip(f"ROS 2 extra not installed: {e}")
+        pytest.skip(str(e))
     try:
         check_private_network()
     except RuntimeError as e:
