@@ -64,8 +64,7 @@ class RosCar(Car):
         self._halt_when: Callable[[], str | None] | None = None
         self._last_cmd: tuple[float, float, float] | None = None  # (car time, steer, speed)
         self._closed = False
-        #: per topic: messages received, and (header stamp, age at arrival = now - stamp) of the latest ones [s]
-        self.received = {"odom": 0, "scan": 0}
+        #: per topic, the latest arrivals: (header stamp, age at arrival = now - stamp) [s] (benchmarks.ros_roundtrip)
         self.published = 0  # drive commands published (stops included)
         self.arrivals = {"odom": deque(maxlen=100_000), "scan": deque(maxlen=100_000)}
         self._ros = NodeThread(cfg.node_name, cfg.use_sim_time, cfg.domain_id)
@@ -88,7 +87,6 @@ class RosCar(Car):
         st = self._msgs.odom_to_state(msg, self.t0, self.cfg.twist_frame)
         with self._lock:
             self._odom = st
-            self.received["odom"] += 1
             self.arrivals["odom"].append((st.t, self.now() - st.t))
         if not st.is_finite():
             self._trip(f"non-finite odometry on {self.cfg.topics.odom}: {st}")
@@ -97,7 +95,6 @@ class RosCar(Car):
         scan = self._msgs.scan_from_msg(msg, self.t0)
         with self._lock:
             self._scan = scan
-            self.received["scan"] += 1
             self.arrivals["scan"].append((scan.t, self.now() - scan.t))
 
     def _watchdog(self) -> None:

@@ -29,7 +29,6 @@ class DriveGuard:
         self.cfg, self._msgs, self._duration = cfg, messages, Duration
         self._lock = threading.Lock()
         self._last: tuple[float, bool] | None = None  # (receipt time, was it a stop)
-        self.stops_sent = 0
         self._ros = NodeThread(name, cfg.use_sim_time, cfg.domain_id)
         qos = qos_profile(cfg.qos["drive"])
         self._pub = self._ros.node.create_publisher(AckermannDriveStamped, cfg.topics.drive, qos)
@@ -51,7 +50,6 @@ class DriveGuard:
 
     def _stop(self) -> None:
         self._pub.publish(self._msgs.drive_msg(0.0, 0.0, self._ros.seconds(), self.cfg.base_frame))
-        self.stops_sent += 1
         with self._lock:
             self._last = (self._ros.seconds(), True)
 
