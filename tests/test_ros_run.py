@@ -103,7 +103,7 @@ def test_a_killed_acting_process_leaves_a_stop_as_the_last_command(bridge, tmp_p
         acting, _ = workers(run.pid)
         t_kill = time.monotonic()
         os.kill(acting, signal.SIGKILL)
-        assert_stopped_after(recorder, t_kill, 0.2 + 0.1)  # the guard's command timeout, plus slack
+        assert_stopped_after(recorder, t_kill, 0.4 + 0.1)  # the guard's timeout, plus slack
         code = run.wait(90)
     finally:
         run.kill()

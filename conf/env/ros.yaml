@@ -26,5 +26,6 @@ ros:
   rear_axle_offset: null      # pose point -> rear axle [m]; null: vehicle.l_r (pose at the CG); 0 for a base_link at the rear axle
   stale_odom_s: 0.1           # older (or NaN/inf) odometry: stop, episode truncated
   command_timeout_s: 0.2      # no command from the control loop this long: stop
+  guard_timeout_s: 0.4        # pipeline.ros_run's guard: no command on the drive topic this long (driving process dead?): stop
   wait_for_data_s: 10.0       # at start and after a fault: wait this long for fresh odometry
   wait_for_scan: true

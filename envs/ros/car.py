@@ -12,9 +12,9 @@ Safety, independent of what the caller does:
 * every command is clipped to the actuator limits (``vehicle.max_steer``, ``vehicle.v_max``);
 * odometry older than ``stale_odom_s`` or with a NaN/inf field: the car publishes a stop and
   enters a fault; ``state()``/``send()`` then raise :class:`~envs.car.CarFault` (the RL env ends
-  the episode truncated) until :meth:`wait_ready` has seen fresh, finite odometry again. A
-  watchdog timer in the executor thread checks this at 50 Hz, so the stop goes out within the
-  limit even while the control loop is blocked (back-pressure, a slow policy);
+  the episode truncated) until :meth:`wait_ready` has seen fresh, finite odometry again. While the
+  car is driving, a watchdog timer in the executor thread checks this at 50 Hz, so the stop goes
+  out within the limit even while the control loop is blocked (back-pressure, a slow policy);
 * no command from the control loop for ``command_timeout_s``: the watchdog publishes a stop;
 * :meth:`halt_when`: a condition polled by the watchdog (e.g. "the training run is stopping");
   once it holds, the car stops for good: every later command is replaced by a stop;
@@ -88,7 +88,7 @@ class RosCar(Car):
         with self._lock:
             self._odom = st
             self.arrivals["odom"].append((st.t, self.now() - st.t))
-        if not st.is_finite():
+        if not st.is_finite() and self._driving():
             self._trip(f"non-finite odometry on {self.cfg.topics.odom}: {st}")
 
     def _on_scan(self, msg) -> None:
@@ -102,18 +102,24 @@ class RosCar(Car):
             reason = self._halt_when()
             if reason:
                 self.halt(reason)
+        if not self._driving():
+            return  # idle or stopped: nothing to stop (state() and send() check for themselves)
         with self._lock:
             odom, last = self._odom, self._last_cmd
-        if odom is None:
-            return  # not started yet: nothing has been commanded
         problem = self._odom_problem(odom)
         if problem:
             self._trip(problem)
-        elif last is not None and last[1:] != (0.0, 0.0) and self.now() - last[0] > self.cfg.command_timeout_s:
+        elif self.now() - last[0] > self.cfg.command_timeout_s:
             log.warning("no drive command for %.0f ms: stopping the car", 1e3 * (self.now() - last[0]))
             self._publish(0.0, 0.0)
 
     # --- safety -----------------------------------------------------------------------------------
+    def _driving(self) -> bool:
+        """Whether this car's last command moves the car. An idle car (e.g. the runner's between its
+        protocol runs) never publishes on its own: its process may be starved while another drives."""
+        last = self._last_cmd
+        return last is not None and last[1:] != (0.0, 0.0)
+
     def _odom_problem(self, st: CarState | None) -> str | None:
         if st is None:
             return f"no odometry on {self.cfg.topics.odom}"
@@ -126,7 +132,7 @@ class RosCar(Car):
         return None
 
     def _trip(self, reason: str) -> None:
-        """Enter the fault state (logged once) and command a stop (again at every watchdog tick)."""
+        """Enter the fault state (logged once) and command a stop."""
         with self._lock:
             first, self._fault = self._fault is None, self._fault or reason
         if first:

@@ -78,6 +78,7 @@ class RosConfig:
     rear_axle_offset: float | None = None  # pose reference point -> rear axle [m]; None: vehicle.l_r (CG pose)
     stale_odom_s: float = 0.1  # older odometry stops the car and truncates the episode
     command_timeout_s: float = 0.2  # no command from the control loop this long: the car is stopped
+    guard_timeout_s: float = 0.4  # the runner's guard: no command on the drive topic this long, stop
     wait_for_data_s: float = 10.0  # at start and after a fault: how long to wait for fresh odometry
     wait_for_scan: bool = True  # ... and for a first scan (scan-based controllers need one)
 
@@ -86,7 +87,7 @@ class RosConfig:
             validate_qos(name, self.qos.get(name))
         if self.twist_frame not in TWIST_FRAMES:
             raise ValueError(f"ros.twist_frame: {self.twist_frame!r} is not one of {TWIST_FRAMES}")
-        for name in ("stale_odom_s", "command_timeout_s", "wait_for_data_s"):
+        for name in ("stale_odom_s", "command_timeout_s", "guard_timeout_s", "wait_for_data_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ros.{name} must be positive, got {getattr(self, name)!r}")
 

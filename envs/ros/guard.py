@@ -2,7 +2,9 @@
 
 The car's own safety (``envs.ros.car``) lives in the process that drives; this guard covers that
 process dying or hanging (SIGKILL, a stuck interpreter): it watches the commands on the drive topic
-and publishes a stop when the last one was a non-stop command older than ``command_timeout_s``.
+and publishes a stop when the last one was a non-stop command older than ``guard_timeout_s``
+(longer than the car's own command timeout: this process can be starved too, and then sees a gap
+that the driving process did not leave).
 Closing it publishes a final stop, so after a run the last command on the topic is a stop.
 """
 from __future__ import annotations
@@ -43,7 +45,7 @@ class DriveGuard:
     def _check(self) -> None:
         with self._lock:
             last = self._last
-        if last is not None and not last[1] and self._ros.seconds() - last[0] > self.cfg.command_timeout_s:
+        if last is not None and not last[1] and self._ros.seconds() - last[0] > self.cfg.guard_timeout_s:
             log.error("no drive command for %.0f ms (is the driving process alive?): stopping the car",
                       1e3 * (self._ros.seconds() - last[0]))
             self._stop()
