@@ -64,9 +64,9 @@ class RosCar(Car):
         self._halt_when: Callable[[], str | None] | None = None
         self._last_cmd: tuple[float, float, float] | None = None  # (car time, steer, speed)
         self._closed = False
-        #: per topic, the latest arrivals: (header stamp, age at arrival = now - stamp) [s] (benchmarks.ros_roundtrip)
         self.published = 0  # drive commands published (stops included)
-        self.arrivals = {"odom": deque(maxlen=100_000), "scan": deque(maxlen=100_000)}
+        #: per topic, the latest arrivals: (header stamp, age at arrival = now - stamp) [s] (benchmarks.ros_roundtrip)
+        self.arrivals = {"odom": deque(maxlen=10_000), "scan": deque(maxlen=10_000)}
         self._ros = NodeThread(cfg.node_name, cfg.use_sim_time, cfg.domain_id)
         self.t0 = 0.0 if cfg.use_sim_time else self._ros.seconds()
         node = self._ros.node
