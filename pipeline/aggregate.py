@@ -13,7 +13,7 @@ from pathlib import Path
 
 from pipeline.metrics import lap_time_stats
 from pipeline.runs import Run, read_laps
-from pipeline.training import baseline_config, policy_name
+from pipeline.stages import baseline_config, policy_name
 
 # override keys that name a run's condition or seed, or that the arm's name already says
 _NOT_ARM = {"seed", "track", "tires", "variant", "experiment", "resume", "controller", "mode", "algo.async",

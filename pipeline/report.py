@@ -32,7 +32,7 @@ from pipeline.aggregate import Deployment
 from pipeline.evaluate import format_table
 from pipeline.report_plots import plot_histograms, plot_training_band, plot_training_curves
 from pipeline.runs import Run, find_runs
-from pipeline.training import baseline_config
+from pipeline.stages import baseline_config
 
 
 def _f(v, nd=2) -> str:

@@ -92,3 +92,13 @@ def on_track(cfg: dict, track: str) -> dict:
     if cfg["track"]["name"] == track:
         return cfg
     return {**cfg, "track": group_config("track", track)}
+
+
+def baseline_config(cfg: dict) -> dict:
+    """The base controller to compare with: the residual base, or MAP for end-to-end runs."""
+    return group_config("controller", "map") if cfg["controller"]["name"] == "none" else cfg["controller"]
+
+
+def policy_name(cfg: dict) -> str:
+    """The trained policy's name in tables: RL-<base> or E2E."""
+    return "E2E" if cfg["controller"]["name"] == "none" else f"RL-{cfg['controller']['name'].upper()}"

@@ -31,7 +31,7 @@ from pipeline import stages
 from pipeline.evaluate import format_table
 from pipeline.plots import LapProfile, plot_training
 from pipeline.runs import FAILURE, SUMMARY, read_events, read_json, write_failure, write_json
-from pipeline.training import baseline_config, deploy_controller, deploy_trained, policy_name, train_battery
+from pipeline.training import deploy_controller, deploy_trained, train_battery
 
 log = logging.getLogger("pipeline.train")
 
@@ -71,7 +71,7 @@ def open_run(cfg: DictConfig) -> tuple[Path, DictConfig, dict]:
 def baseline_runs(cfg: dict, run_dir: Path, track: str, summary: dict) -> dict:
     """The base controller and the reference controllers on ``track`` (each deployed once per run):
     ``baseline/`` for the base on the run's own track, ``baseline_<controller>_<track>/`` otherwise."""
-    base = baseline_config(cfg)
+    base = stages.baseline_config(cfg)
     done = {(b["controller"], b["track"]): b for b in summary.setdefault("baselines", [])}
     out = {}
     for ctrl in [base, *(stages.group_config("controller", name) for name in cfg["references"])]:
@@ -104,7 +104,7 @@ def drive_battery(cfg: dict, run_dir: Path, stage: stages.Battery, summary: dict
 def deploy_stage(cfg: dict, run_dir: Path, stage: stages.Deployment, summary: dict) -> None:
     """Deploy the policy (and, once per track, the baselines) and record it; T is the training on that track."""
     log.info("deployment %s on %s", stage.label, stage.track)
-    base = baseline_config(cfg)["name"]
+    base = stages.baseline_config(cfg)["name"]
     bases = baseline_runs(cfg, run_dir, stage.track, summary) if cfg["baseline"] else {}
     best = run_dir / bases[base]["dir"] / "best_lap.npz" if bases else None
     reference = LapProfile.load(best) if best is not None and best.is_file() else None
@@ -136,7 +136,8 @@ def run(cfg: DictConfig, run_dir: Path, summary: dict) -> dict:
     if plain["transfer_track"] is not None:
         stages.group_config("track", plain["transfer_track"])  # an unknown track fails now, not after a battery
     if plain["baseline"]:
-        summary["baseline"] = baseline_runs(plain, run_dir, plain["track"]["name"], summary)[baseline_config(plain)["name"]]
+        bases = baseline_runs(plain, run_dir, plain["track"]["name"], summary)
+        summary["baseline"] = bases[stages.baseline_config(plain)["name"]]
     write_json(run_dir / SUMMARY, summary)
     for stage in stages.plan(plain["track"]["name"], plain["batteries"], plain["transfer_track"], plain["deploy"],
                              history):
@@ -156,8 +157,8 @@ def print_result(summary: dict, cfg: DictConfig, run_dir: Path) -> None:
     first = next((b for b in summary.get("baselines", []) if b["dir"] == "baseline"), None)
     plot_training(run_dir, read_events(run_dir / "events.csv"),
                   f"{summary['mode']} {summary['controller']} on {summary['track']} ({summary['tires']})",
-                  first["t_min"] if first else None, baseline_config(plain)["name"].upper())
-    rows = [(f"{policy_name(plain)} ({d['label']}, {d['track']})", d) for d in summary["deployments"]]
+                  first["t_min"] if first else None, stages.baseline_config(plain)["name"].upper())
+    rows = [(f"{stages.policy_name(plain)} ({d['label']}, {d['track']})", d) for d in summary["deployments"]]
     rows += [(f"{b['controller'].upper()} ({b['track']})", b) for b in summary.get("baselines", [])]
     print(format_table(rows, f"{summary['tires']} tires: deployments after {summary['train']['minutes_driven']:.1f} "
                              "min of driving"))

@@ -17,7 +17,7 @@ from pipeline.factory import make_car, make_controller, make_rl_config, make_rl_
 from pipeline.learner import LearnerConfig, load_checkpoint, run_async, run_sync
 from pipeline.monitoring import TrainingMonitor
 from pipeline.plots import LapProfile
-from pipeline.stages import group_config
+from pipeline.stages import policy_name
 
 
 def learner_config(cfg: dict) -> LearnerConfig:
@@ -74,11 +74,6 @@ def train_battery(cfg: dict, run_dir: Path, resume: bool) -> dict:
             "wall_end": time.time()}
 
 
-def baseline_config(cfg: dict) -> dict:
-    """The base controller to compare with: the residual base, or MAP for end-to-end runs."""
-    return group_config("controller", "map") if cfg["controller"]["name"] == "none" else cfg["controller"]
-
-
 def deploy_controller(cfg: dict, ctrl_cfg: dict, out: Path) -> dict:
     """A classical controller through the protocol on the config's track, on a fresh car."""
     tires = make_tires(cfg["tires"])
@@ -89,11 +84,6 @@ def deploy_controller(cfg: dict, ctrl_cfg: dict, out: Path) -> dict:
     trace, metrics = run_protocol(car, controller, track, d["clean_laps"], d["max_laps"], d["max_time"])
     return write_run(out, trace, metrics, track, ctrl_cfg["name"].upper(),
                      extra={"controller": ctrl_cfg["name"], "track": track.name})
-
-
-def policy_name(cfg: dict) -> str:
-    """The trained policy's name in tables: RL-<base> or E2E."""
-    return "E2E" if cfg["controller"]["name"] == "none" else f"RL-{cfg['controller']['name'].upper()}"
 
 
 def deploy_trained(cfg: dict, run_dir: Path, checkpoint: Path, reference: LapProfile | None,
