@@ -1,8 +1,8 @@
 # @package _global_
 # The paper's extended RL-MAP evaluation (Table 2, Table 5, Fig. 10, Fig. 11): RL-MAP from scratch,
 # 3 seeds x {C-track Turbo, C-track TPU, Y-track Turbo}, one battery each; every run deploys MAP, and
-# the seed-0 run of each condition the MPC reference too (the slowest controller to deploy: ~2x slower
-# than real time, ~5 min for the protocol on 2 cores; once per condition is its table row).
+# the seed-0 run of each condition the MPC reference too (the slowest controller to deploy, ~5 min for
+# the protocol on 2 cores; once per condition is its table row).
 #   python -m pipeline.train -m +experiment=seeds
 #   python -m pipeline.report sweeps/seeds/<time>
 defaults:
