@@ -112,6 +112,7 @@ def test_every_experiment_composes_and_sweeps_what_the_paper_does(composed):
     assert (transfer.track.name, transfer.transfer_track, transfer.batteries) == ("c_track", "y_track", 2)
     sync = composed("+experiment=ablation", "+variant=hdra_td3_sync")
     assert (sync.minutes, sync.deploy, sync.algo["async"], sync.algo.n_step, sync.algo.hdra) == (40.0, False, False, 3, True)
+    assert sync.algo.utd == 1.07  # a third of the async update rate, as on the car
     tpu = composed("+experiment=seeds", "+variant=c_track_tpu")
     assert (tpu.track.name, tpu.tires.name, list(tpu.references)) == ("c_track", "tpu", ["mpc"])
     assert list(composed("+experiment=seeds", "+variant=c_track_tpu", "seed=2").references) == []  # MPC once per condition
