@@ -29,7 +29,8 @@ from envs.ros.runtime import RosUnavailable, exit_on_sigterm, require_ros
 from pipeline import train
 from pipeline.evaluate import format_table
 from pipeline.plots import LapProfile
-from pipeline.training import deploy_trained, policy_name
+from pipeline.stages import policy_name
+from pipeline.training import deploy_trained
 
 log = logging.getLogger("pipeline.ros_run")
 
