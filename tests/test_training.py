@@ -63,7 +63,7 @@ def test_resume_continues_counters_buffer_and_curricula(tmp_path):
     buffer_len = json.loads((tmp_path / "learner" / "summary.json").read_text())["buffer_len"]
     # every RL step is a transition (a few are still held back by HDRA / n-step at the end)
     assert 29.0 < driven < 35.0 and 30 < buffer_len <= first["env_steps"] <= buffer_len + 10
-    train(f"resume={tmp_path}", "minutes=0.5", "deploy=false", "baseline=false")
+    train(f"resume={tmp_path}", "minutes=0.5", "deploy=false", "baseline=false", f"hydra.run.dir={tmp_path / 'hydra'}")
     second = torch.load(tmp_path / "learner" / "checkpoint.pt", weights_only=False)["counters"]
     assert second["env_steps"] > first["env_steps"] and second["updates"] > first["updates"]
     assert 59.0 < json.loads((tmp_path / "curricula.json").read_text())["driven_s"] < 66.0
@@ -74,6 +74,7 @@ def test_resume_continues_counters_buffer_and_curricula(tmp_path):
 
 
 def test_resume_of_a_directory_that_is_not_a_run_is_a_clear_error(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "pipeline.train", f"resume={tmp_path}"], capture_output=True,
+    out = subprocess.run([sys.executable, "-m", "pipeline.train", f"resume={tmp_path}",
+                          f"hydra.run.dir={tmp_path / 'hydra'}"], capture_output=True,
                          text=True, timeout=120)
     assert out.returncode != 0 and "is not a training run directory" in out.stdout + out.stderr
