@@ -287,6 +287,8 @@ class RacingEnv(gym.Env):
             t = self._tick
             if t.inside and abs(t.dpsi) < c.realign_heading and abs(t.d) < c.realign_offset:
                 return
+            if self.budget_s is not None and self.curricula.driven_s >= self.budget_s:
+                return  # the battery is over mid-recovery: the next step truncates and stops the run
             if self.car.now() - t0 > c.max_recovery_time:
                 self._recovery_failed(t)
                 return

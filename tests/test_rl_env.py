@@ -214,3 +214,17 @@ def test_hopeless_recovery_puts_a_simulated_car_back_on_the_line(c_track, turbo)
     env.reset()
     assert car.now() - t0 == pytest.approx(2.0, abs=0.1)  # tried for max_recovery_time, time went on
     assert env._tick.inside and abs(env._tick.d) < 0.05 and abs(env._tick.dpsi) < 0.05
+
+
+def test_driving_budget_ends_a_recovery_and_truncates_the_next_step(c_track, turbo):
+    """The battery is minutes of driving: a recovery that would go on past the budget stops at it,
+    and the next step is truncated (the run stops there, not max_recovery_time later)."""
+    env, car = make(c_track, turbo, base=Constant(0.0, 2.0), cfg=RLConfig(max_recovery_time=20.0), budget_s=3.0)
+    env.reset()
+    car.x[dyn.PSI] += 1.2  # heading filter terminal, and a base that never realigns
+    _, _, term, trunc, _ = env.step(np.zeros(2))
+    assert term and not trunc
+    env.reset()
+    assert 3.0 <= env.curricula.driven_s < 3.2
+    _, _, _, trunc, _ = env.step(np.zeros(2))
+    assert trunc
