@@ -48,11 +48,16 @@ def write_run(run_dir: Path, trace: Trace, metrics: dict, track: Track, label: s
     write_laps_csv(run_dir / "laps.csv", trace)
     summary = {**metrics, "verdict": "ok" if metrics["complete"] else "capped", **(extra or {})}
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    clean = [lap for lap in trace.laps if lap.clean and not lap.standing_start]
+    flying = [lap for lap in trace.laps if not lap.standing_start]
+    clean = [lap for lap in flying if lap.clean]
     if clean:
         best = lap_profile(trace.arrays(), min(clean, key=lambda lap: lap.time), track.length, label)
-        best.save(run_dir / "best_lap.npz")
+        best.save(run_dir / "best_lap.npz")  # a reference for other runs: clean laps only
         plot_deployment(run_dir, track, best, reference or planned_profile(track), [lap.time for lap in clean], label)
+    elif flying:  # no clean lap: the figures still show what the car did, marked as such
+        best = lap_profile(trace.arrays(), min(flying, key=lambda lap: lap.time), track.length, label)
+        plot_deployment(run_dir, track, best, reference or planned_profile(track), [lap.time for lap in flying], label,
+                        clean=False)
     return summary
 
 

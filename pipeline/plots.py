@@ -76,14 +76,15 @@ def _track(ax, track: Track) -> None:
     ax.set_ylabel("y [m]")
 
 
-def plot_deployment(out: Path, track: Track, best: LapProfile, reference: LapProfile, lap_times: list[float], title: str) -> list[Path]:
+def plot_deployment(out: Path, track: Track, best: LapProfile, reference: LapProfile, lap_times: list[float], title: str,
+                    clean: bool = True) -> list[Path]:
     """Write trajectory.png, speed_profile.png, time_delta.png, lap_times.png into ``out``."""
     paths = []
     fig, ax = plt.subplots(figsize=(6.5, 6))
     _track(ax, track)
     sc = ax.scatter(best.x, best.y, c=best.v, s=5, cmap="plasma")
     fig.colorbar(sc, ax=ax, label="speed [m/s]")
-    ax.set_title(f"{title}: fastest clean lap {best.t[-1]:.2f} s")
+    ax.set_title(f"{title}: fastest {'clean lap' if clean else 'lap (no clean lap: with violations)'} {best.t[-1]:.2f} s")
     paths.append(save_figure(fig, out / "trajectory.png"))
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
