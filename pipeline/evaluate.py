@@ -50,14 +50,13 @@ def write_run(run_dir: Path, trace: Trace, metrics: dict, track: Track, label: s
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     flying = [lap for lap in trace.laps if not lap.standing_start]
     clean = [lap for lap in flying if lap.clean]
-    if clean:
-        best = lap_profile(trace.arrays(), min(clean, key=lambda lap: lap.time), track.length, label)
-        best.save(run_dir / "best_lap.npz")  # a reference for other runs: clean laps only
-        plot_deployment(run_dir, track, best, reference or planned_profile(track), [lap.time for lap in clean], label)
-    elif flying:  # no clean lap: the figures still show what the car did, marked as such
-        best = lap_profile(trace.arrays(), min(flying, key=lambda lap: lap.time), track.length, label)
-        plot_deployment(run_dir, track, best, reference or planned_profile(track), [lap.time for lap in flying], label,
-                        clean=False)
+    shown = clean or flying  # no clean lap: the figures still show what the car did, marked as such
+    if shown:
+        best = lap_profile(trace.arrays(), min(shown, key=lambda lap: lap.time), track.length, label)
+        if clean:
+            best.save(run_dir / "best_lap.npz")  # a reference for other runs: clean laps only
+        plot_deployment(run_dir, track, best, reference or planned_profile(track), [lap.time for lap in shown], label,
+                        clean=bool(clean))
     return summary
 
 
