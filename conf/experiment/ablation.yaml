@@ -19,6 +19,7 @@ hydra:
     dir: sweeps/ablation/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra:runtime.choices.variant}_s${seed}
   sweeper:
+    # Seeds outermost: an interrupted sweep still has every arm for its first seeds.
     params:
-      +variant: hdra_td3_async,hdra_td3_sync,td1_async,td3_async
       seed: 0,1,2,3,4
+      +variant: hdra_td3_async,hdra_td3_sync,td1_async,td3_async
