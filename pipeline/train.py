@@ -20,7 +20,6 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
-import time
 from pathlib import Path
 
 import hydra
@@ -29,9 +28,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from pipeline import stages
 from pipeline.evaluate import format_table
-from pipeline.plots import LapProfile, plot_training
-from pipeline.runs import FAILURE, SUMMARY, read_events, read_json, write_failure, write_json
-from pipeline.training import deploy_controller, deploy_trained, train_battery
+from pipeline.plots import plot_training
+from pipeline.runs import SUMMARY, read_events, read_json, write_failure
+from pipeline.training import run
 
 log = logging.getLogger("pipeline.train")
 
@@ -66,90 +65,6 @@ def open_run(cfg: DictConfig) -> tuple[Path, DictConfig, dict]:
         latest["dir"] = stages.deploy_dir(latest["label"])
         (run_dir / "deploy").rename(run_dir / latest["dir"])
     return run_dir, saved, summary
-
-
-def baseline_runs(cfg: dict, run_dir: Path, track: str, summary: dict) -> dict:
-    """The base controller and the reference controllers on ``track`` (each deployed once per run):
-    ``baseline/`` for the base on the run's own track, ``baseline_<controller>_<track>/`` otherwise."""
-    base = stages.baseline_config(cfg)
-    done = {(b["controller"], b["track"]): b for b in summary.setdefault("baselines", [])}
-    out = {}
-    for ctrl in [base, *(stages.group_config("controller", name) for name in cfg["references"])]:
-        name = ctrl["name"]
-        sub = "baseline" if ctrl is base and track == cfg["track"]["name"] else f"baseline_{name}_{track}"
-        if (name, track) not in done:
-            saved = read_json(run_dir / sub / SUMMARY)  # deployed by an earlier call of this run
-            done[(name, track)] = {**(saved or deploy_controller(stages.on_track(cfg, track), ctrl, run_dir / sub)),
-                                   "controller": name, "track": track, "dir": sub}
-            summary["baselines"].append(done[(name, track)])
-        out[name] = done[(name, track)]
-    return out
-
-
-BATTERY_KEYS = ("driven_before_s", "driven_after_s", "wall_start", "wall_end", "env_steps", "updates", "updates_per_s",
-                "env_steps_per_s", "utd", "trainer_died")
-
-
-def drive_battery(cfg: dict, run_dir: Path, stage: stages.Battery, summary: dict) -> None:
-    """Train one battery and record it, with the run's training totals so far."""
-    log.info("battery %d on %s", stage.number, stage.track)
-    train = train_battery(stages.on_track(cfg, stage.track), run_dir, resume=stage.number > 1)
-    summary["batteries"].append({"number": stage.number, "track": stage.track, **{k: train.get(k) for k in BATTERY_KEYS}})
-    summary["train"] = {"minutes_driven": train["driven_after_s"] / 60.0, "env_steps": train["env_steps"],
-                        "updates": train["updates"], "wall_s": summary.get("train", {}).get("wall_s", 0.0),
-                        **{k: train.get(k) for k in ("updates_per_s", "env_steps_per_s", "utd")},
-                        "trainer_died": any(b.get("trainer_died") for b in summary["batteries"])}
-
-
-def deploy_stage(cfg: dict, run_dir: Path, stage: stages.Deployment, summary: dict) -> None:
-    """Deploy the policy (and, once per track, the baselines) and record it; T is the training on that track."""
-    log.info("deployment %s on %s", stage.label, stage.track)
-    base = stages.baseline_config(cfg)["name"]
-    bases = baseline_runs(cfg, run_dir, stage.track, summary) if cfg["baseline"] else {}
-    best = run_dir / bases[base]["dir"] / "best_lap.npz" if bases else None
-    reference = LapProfile.load(best) if best is not None and best.is_file() else None
-    driven = sum(b["driven_after_s"] - b["driven_before_s"] for b in summary["batteries"] if b["track"] == stage.track)
-    metrics = deploy_trained(stages.on_track(cfg, stage.track), run_dir, run_dir / "learner" / "checkpoint.pt",
-                             reference, run_dir / stage.dir)
-    summary["deployments"].append({"label": stage.label, "track": stage.track, "dir": stage.dir, **metrics,
-                                   "T_min": driven / 60.0})
-    summary["policy"] = summary["deployments"][-1]
-    if bases:
-        summary["baseline"] = bases[base]
-
-
-def run(cfg: DictConfig, run_dir: Path, summary: dict) -> dict:
-    """Drive the run's batteries and deployments (``pipeline.stages.plan``), recording each in summary.json."""
-    plain = OmegaConf.to_container(cfg, resolve=True)
-    t0 = time.time()
-    wall_before = summary.get("train", {}).get("wall_s", 0.0)
-    history = tuple(b["track"] for b in summary.get("batteries", []))
-    if not history and (run_dir / "learner" / "checkpoint.pt").is_file():  # a run from before batteries were recorded
-        history = (plain["track"]["name"],)
-    summary.update({"controller": plain["controller"]["name"], "track": plain["track"]["name"],
-                    "tires": plain["tires"]["name"], "seed": plain["seed"],
-                    "mode": "e2e" if plain["controller"]["name"] == "none" else plain["rl"]["mode"],
-                    "status": "running", "started": summary.get("started", t0)})
-    summary.setdefault("batteries", [])
-    summary.setdefault("deployments", [])
-    (run_dir / FAILURE).unlink(missing_ok=True)  # a resumed run's earlier failure is history now
-    if plain["transfer_track"] is not None:
-        stages.group_config("track", plain["transfer_track"])  # an unknown track fails now, not after a battery
-    if plain["baseline"]:
-        bases = baseline_runs(plain, run_dir, plain["track"]["name"], summary)
-        summary["baseline"] = bases[stages.baseline_config(plain)["name"]]
-    write_json(run_dir / SUMMARY, summary)
-    for stage in stages.plan(plain["track"]["name"], plain["batteries"], plain["transfer_track"], plain["deploy"],
-                             history):
-        if isinstance(stage, stages.Battery):
-            drive_battery(plain, run_dir, stage, summary)
-        else:
-            deploy_stage(plain, run_dir, stage, summary)
-        summary["train"]["wall_s"] = wall_before + time.time() - t0
-        write_json(run_dir / SUMMARY, summary)
-    summary.update({"status": "done", "finished": time.time()})
-    write_json(run_dir / SUMMARY, summary)
-    return summary
 
 
 def print_result(summary: dict, cfg: DictConfig, run_dir: Path) -> None:

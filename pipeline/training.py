@@ -1,23 +1,30 @@
-"""The steps of a training run, each from the run's plain config: one battery of training, the
-deployment protocol for the trained policy and for a classical controller. ``pipeline.train``
-strings them together after the plan of ``pipeline.stages``."""
+"""One training run from its plain config: its steps (a battery of training, the deployment
+protocol for the trained policy and for a classical controller) and :func:`run`, which drives
+them after the plan of ``pipeline.stages`` and records each in the run's ``summary.json``.
+``pipeline.train`` is the Hydra entry point around it."""
 from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import time
 from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
 
 from collectors.buffer import make_write_transforms
 from collectors.transforms import HDRA
 from losses.nstep_sac import make_actor_critic
+from pipeline import stages
 from pipeline.deploy import deploy_policy, deterministic_policy
 from pipeline.evaluate import run_protocol, write_run
 from pipeline.factory import make_car, make_controller, make_rl_config, make_rl_env, make_tires, make_track, make_vehicle
 from pipeline.learner import LearnerConfig, load_checkpoint, run_async, run_sync
 from pipeline.monitoring import TrainingMonitor
 from pipeline.plots import LapProfile
-from pipeline.stages import policy_name
+from pipeline.runs import FAILURE, SUMMARY, read_json, write_json
+
+log = logging.getLogger("pipeline.train")
 
 
 def learner_config(cfg: dict) -> LearnerConfig:
@@ -100,4 +107,88 @@ def deploy_trained(cfg: dict, run_dir: Path, checkpoint: Path, reference: LapPro
     actor, _ = make_actor_critic(env.observation_space.shape[0], 2, tuple(cfg["sac"]["hidden"]))
     load_checkpoint(checkpoint, actor=actor)
     trace, metrics = deploy_policy(env, deterministic_policy(actor), d["clean_laps"], d["max_laps"], d["max_time"])
-    return write_run(out or run_dir / "deploy", trace, metrics, env.track, policy_name(cfg), reference)
+    return write_run(out or run_dir / "deploy", trace, metrics, env.track, stages.policy_name(cfg), reference)
+
+
+def baseline_runs(cfg: dict, run_dir: Path, track: str, summary: dict) -> dict:
+    """The base controller and the reference controllers on ``track`` (each deployed once per run):
+    ``baseline/`` for the base on the run's own track, ``baseline_<controller>_<track>/`` otherwise."""
+    base = stages.baseline_config(cfg)
+    done = {(b["controller"], b["track"]): b for b in summary.setdefault("baselines", [])}
+    out = {}
+    for ctrl in [base, *(stages.group_config("controller", name) for name in cfg["references"])]:
+        name = ctrl["name"]
+        sub = "baseline" if ctrl is base and track == cfg["track"]["name"] else f"baseline_{name}_{track}"
+        if (name, track) not in done:
+            saved = read_json(run_dir / sub / SUMMARY)  # deployed by an earlier call of this run
+            done[(name, track)] = {**(saved or deploy_controller(stages.on_track(cfg, track), ctrl, run_dir / sub)),
+                                   "controller": name, "track": track, "dir": sub}
+            summary["baselines"].append(done[(name, track)])
+        out[name] = done[(name, track)]
+    return out
+
+
+BATTERY_KEYS = ("driven_before_s", "driven_after_s", "wall_start", "wall_end", "env_steps", "updates", "updates_per_s",
+                "env_steps_per_s", "utd", "trainer_died")
+
+
+def drive_battery(cfg: dict, run_dir: Path, stage: stages.Battery, summary: dict) -> None:
+    """Train one battery and record it, with the run's training totals so far."""
+    log.info("battery %d on %s", stage.number, stage.track)
+    train = train_battery(stages.on_track(cfg, stage.track), run_dir, resume=stage.number > 1)
+    summary["batteries"].append({"number": stage.number, "track": stage.track, **{k: train.get(k) for k in BATTERY_KEYS}})
+    summary["train"] = {"minutes_driven": train["driven_after_s"] / 60.0, "env_steps": train["env_steps"],
+                        "updates": train["updates"], "wall_s": summary.get("train", {}).get("wall_s", 0.0),
+                        **{k: train.get(k) for k in ("updates_per_s", "env_steps_per_s", "utd")},
+                        "trainer_died": any(b.get("trainer_died") for b in summary["batteries"])}
+
+
+def deploy_stage(cfg: dict, run_dir: Path, stage: stages.Deployment, summary: dict) -> None:
+    """Deploy the policy (and, once per track, the baselines) and record it; T is the training on that track."""
+    log.info("deployment %s on %s", stage.label, stage.track)
+    base = stages.baseline_config(cfg)["name"]
+    bases = baseline_runs(cfg, run_dir, stage.track, summary) if cfg["baseline"] else {}
+    best = run_dir / bases[base]["dir"] / "best_lap.npz" if bases else None
+    reference = LapProfile.load(best) if best is not None and best.is_file() else None
+    driven = sum(b["driven_after_s"] - b["driven_before_s"] for b in summary["batteries"] if b["track"] == stage.track)
+    metrics = deploy_trained(stages.on_track(cfg, stage.track), run_dir, run_dir / "learner" / "checkpoint.pt",
+                             reference, run_dir / stage.dir)
+    summary["deployments"].append({"label": stage.label, "track": stage.track, "dir": stage.dir, **metrics,
+                                   "T_min": driven / 60.0})
+    summary["policy"] = summary["deployments"][-1]
+    if bases:
+        summary["baseline"] = bases[base]
+
+
+def run(cfg: DictConfig, run_dir: Path, summary: dict) -> dict:
+    """Drive the run's batteries and deployments (``pipeline.stages.plan``), recording each in summary.json."""
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    t0 = time.time()
+    wall_before = summary.get("train", {}).get("wall_s", 0.0)
+    history = tuple(b["track"] for b in summary.get("batteries", []))
+    if not history and (run_dir / "learner" / "checkpoint.pt").is_file():  # a run from before batteries were recorded
+        history = (plain["track"]["name"],)
+    summary.update({"controller": plain["controller"]["name"], "track": plain["track"]["name"],
+                    "tires": plain["tires"]["name"], "seed": plain["seed"],
+                    "mode": "e2e" if plain["controller"]["name"] == "none" else plain["rl"]["mode"],
+                    "status": "running", "started": summary.get("started", t0)})
+    summary.setdefault("batteries", [])
+    summary.setdefault("deployments", [])
+    (run_dir / FAILURE).unlink(missing_ok=True)  # a resumed run's earlier failure is history now
+    if plain["transfer_track"] is not None:
+        stages.group_config("track", plain["transfer_track"])  # an unknown track fails now, not after a battery
+    if plain["baseline"]:
+        bases = baseline_runs(plain, run_dir, plain["track"]["name"], summary)
+        summary["baseline"] = bases[stages.baseline_config(plain)["name"]]
+    write_json(run_dir / SUMMARY, summary)
+    for stage in stages.plan(plain["track"]["name"], plain["batteries"], plain["transfer_track"], plain["deploy"],
+                             history):
+        if isinstance(stage, stages.Battery):
+            drive_battery(plain, run_dir, stage, summary)
+        else:
+            deploy_stage(plain, run_dir, stage, summary)
+        summary["train"]["wall_s"] = wall_before + time.time() - t0
+        write_json(run_dir / SUMMARY, summary)
+    summary.update({"status": "done", "finished": time.time()})
+    write_json(run_dir / SUMMARY, summary)
+    return summary

@@ -10,7 +10,7 @@ import torch
 from omegaconf import OmegaConf
 
 from losses.nstep_sac import make_actor_critic
-from pipeline.train import deploy_trained
+from pipeline.training import deploy_trained
 
 
 def train(*overrides, timeout=600):
