@@ -126,12 +126,20 @@ def training_window(run: Run, minutes: float = 3.0) -> dict:
         (driving_time(run, e) for e in events), default=0.0)
     last = [e for e in events if driving_time(run, e) > driven - 60.0 * minutes]
     laps = [e for e in last if e["event"] == "lap"]
+    clean = [driving_time(run, e) for e in events if e["event"] == "lap" and e["clean"] == "1"]
     return {"n_laps": len(laps), "n_bound": sum(e["event"] == "violation" for e in last),
-            "laps": [float(e["lap_time"]) for e in laps if e["clean"] == "1"]}
+            "laps": [float(e["lap_time"]) for e in laps if e["clean"] == "1"],
+            "first_clean_min": min(clean) / 60.0 if clean else None}
 
 
 def window_row(windows: list[dict]) -> dict:
-    """One ablation row: lap-time statistics over the seeds' pooled clean laps, laps and violations averaged."""
+    """One ablation row: lap-time statistics over the seeds' pooled clean laps, laps and violations
+    averaged; the range of the seeds' own mean lap times (the spread of Fig. 6's band) and the mean
+    driving time to a run's first clean lap over the seeds that drove one."""
     n = max(len(windows), 1)
+    means = [sum(w["laps"]) / len(w["laps"]) for w in windows if w["laps"]]
+    firsts = [w["first_clean_min"] for w in windows if w.get("first_clean_min") is not None]
     return {**lap_time_stats([t for w in windows for t in w["laps"]]),
-            "n_laps_mean": sum(w["n_laps"] for w in windows) / n, "n_bound_mean": sum(w["n_bound"] for w in windows) / n}
+            "n_laps_mean": sum(w["n_laps"] for w in windows) / n, "n_bound_mean": sum(w["n_bound"] for w in windows) / n,
+            "seed_range": max(means) - min(means) if len(means) > 1 else None,
+            "first_clean_mean": sum(firsts) / len(firsts) if firsts else None, "first_clean_n": len(firsts)}

@@ -127,8 +127,10 @@ def training_section(runs: list[Run], labels: dict[Path, str], deps: list[Deploy
     text = ["## Training", "",
             f"Last {window_min:g} minutes of each finished run's driving (the paper's ablation table): t_min, t_max, t_μ, σ over "
             "the clean training laps of all seeds pooled; n_laps (laps completed) and n_bound (boundary violations) "
-            "averaged over the seeds. Curves: clean training laps against driving time (the car's wall clock; the "
-            "simulator runs faster than real time).", ""]
+            "averaged over the seeds; seed range = max − min of the seeds' own t_μ in the window; first clean = minutes "
+            "of driving to a run's first clean lap, averaged over the seeds that drove one (their count in brackets). "
+            "Curves: clean training laps against driving time (the car's wall clock; the simulator runs faster than "
+            "real time).", ""]
     curves: dict[tuple[str, str], dict[tuple[str, int, str], list]] = defaultdict(dict)
     windows: dict[tuple[str, str], dict[str, list[dict]]] = defaultdict(lambda: defaultdict(list))
     for r in runs:
@@ -143,12 +145,14 @@ def training_section(runs: list[Run], labels: dict[Path, str], deps: list[Deploy
     for cond in sorted(set(curves) | set(windows)):
         track, tires = cond
         lines = [f"### {track}, {tires} tires: last {window_min:g} min of training",
-                 "| Run | t_min [s] | t_max [s] | t_μ [s] | σ [s] | n_laps,μ | n_bound,μ | seeds |",
-                 "|---|---|---|---|---|---|---|---|"]
+                 "| Run | t_min [s] | t_max [s] | t_μ [s] | σ [s] | n_laps,μ | n_bound,μ | seeds | seed range [s] "
+                 "| first clean [min] |",
+                 "|---|---|---|---|---|---|---|---|---|---|"]
         for arm, ws in sorted(windows.get(cond, {}).items()):
             m = aggregate.window_row(ws)
+            first = f"{m['first_clean_mean']:.1f} ({m['first_clean_n']})" if m["first_clean_n"] else "—"
             lines.append(f"| {arm} | {_f(m['t_min'])} | {_f(m['t_max'])} | {_f(m['t_mean'])} | {_f(m['sigma'], 3)} | "
-                         f"{m['n_laps_mean']:.1f} | {m['n_bound_mean']:.1f} | {len(ws)} |")
+                         f"{m['n_laps_mean']:.1f} | {m['n_bound_mean']:.1f} | {len(ws)} | {_f(m['seed_range'])} | {first} |")
         text += ["\n".join(lines), ""]
         best: dict[str, float] = {}
         for d in deps:

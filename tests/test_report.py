@@ -156,6 +156,23 @@ def test_ablation_window_covers_the_last_minutes_of_driving_across_batteries(tmp
     assert (tmp_path / "out" / "training_c_track_turbo.png").is_file()
 
 
+def test_ablation_row_gives_the_seed_range_and_the_time_to_the_first_clean_lap(tmp_path):
+    """Three seeds of one arm over 240 s: seed 0 clean from 60 s, seed 1 from 150 s, seed 2 never;
+    the seeds' own window means are 10.5 and 11.5 s."""
+    root = tmp_path / "sweep"
+    batteries = [{"number": 1, "track": "c_track", "driven_before_s": 0.0, "driven_after_s": 240.0, "wall_start": 100.0}]
+    make_run(root, "s0", config("none", seed=0), batteries=batteries,
+             events=[(101.0, 30.0, "lap", 14.0, 0), (102.0, 60.0, "lap", 13.0, 1),
+                     (103.0, 100.0, "lap", 10.0, 1), (104.0, 200.0, "lap", 11.0, 1)])
+    make_run(root, "s1", config("none", seed=1), batteries=batteries,
+             events=[(101.0, 150.0, "lap", 12.0, 1), (102.0, 230.0, "lap", 11.0, 1)])
+    make_run(root, "s2", config("none", seed=2), batteries=batteries,
+             events=[(101.0, 120.0, "lap", 12.5, 0), (102.0, 125.0, "violation", "", "")])
+    md = report(root, tmp_path / "out")
+    cells = row(md, "E2E")  # one arm: no algorithm in its name
+    assert cells[7:10] == ["3", "1.00", "1.8 (2)"]  # range 11.5 - 10.5; first clean (1.0 + 2.5) / 2 min
+
+
 def test_a_directory_without_runs_is_a_clear_error(tmp_path):
     (tmp_path / "empty").mkdir()
     for target, message in ((tmp_path / "empty", "no run directories"), (tmp_path / "missing", "is not a directory")):
