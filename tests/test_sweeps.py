@@ -106,6 +106,7 @@ def test_every_experiment_composes_and_sweeps_what_the_paper_does(composed):
     assert params["controllers"]["+variant"] == "rl_pp,rl_map,rl_ftg,e2e_3_batteries"
     assert params["seeds"] == {"+variant": "c_track_turbo,c_track_tpu,y_track_turbo", "seed": "0,1,2"}
     assert params["ablation"]["seed"] == "0,1,2,3,4"
+    assert list(params["seeds"])[0] == list(params["ablation"])[0] == "seed"  # seeds outermost: partial sweeps stay whole
     e2e = composed("+experiment=controllers", "+variant=e2e_3_batteries")
     assert (e2e.controller.name, e2e.batteries, e2e.minutes) == ("none", 3, 20.0)
     transfer = composed("+experiment=transfer", "seed=2")

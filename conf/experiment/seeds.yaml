@@ -19,6 +19,7 @@ hydra:
     dir: sweeps/seeds/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra:runtime.choices.variant}_s${seed}
   sweeper:
+    # Seeds outermost: an interrupted sweep still has every condition for its first seeds.
     params:
-      +variant: c_track_turbo,c_track_tpu,y_track_turbo
       seed: 0,1,2
+      +variant: c_track_turbo,c_track_tpu,y_track_turbo
