@@ -120,13 +120,16 @@ def training_laps(run: Run) -> list[tuple[float, float, str]]:
 
 def training_window(run: Run, minutes: float = 3.0) -> dict:
     """The ablation's metrics over the last ``minutes`` of a run's driving: laps completed, boundary
-    violations and the clean laps' times."""
+    violations and the clean laps' times; and the run's driving time to its first clean lap on the
+    track of the window."""
     events = run.events()
     driven = 60.0 * run.summary.get("train", {}).get("minutes_driven", 0.0) or max(
         (driving_time(run, e) for e in events), default=0.0)
     last = [e for e in events if driving_time(run, e) > driven - 60.0 * minutes]
     laps = [e for e in last if e["event"] == "lap"]
-    clean = [driving_time(run, e) for e in events if e["event"] == "lap" and e["clean"] == "1"]
+    track = event_track(run, events[-1]) if events else None  # the window's track (a transfer run's last)
+    clean = [driving_time(run, e) for e in events
+             if e["event"] == "lap" and e["clean"] == "1" and event_track(run, e) == track]
     return {"n_laps": len(laps), "n_bound": sum(e["event"] == "violation" for e in last),
             "laps": [float(e["lap_time"]) for e in laps if e["clean"] == "1"],
             "first_clean_min": min(clean) / 60.0 if clean else None}

@@ -144,6 +144,8 @@ def training_section(runs: list[Run], labels: dict[Path, str], deps: list[Deploy
         windows[(last_track, tires)][labels[r.path]].append(aggregate.training_window(r, window_min))
     for cond in sorted(set(curves) | set(windows)):
         track, tires = cond
+        if cond not in windows:  # only the first track of transfer runs: its curves, no last minutes
+            text += [f"### {track}, {tires} tires: training before the transfer", ""]
         lines = [f"### {track}, {tires} tires: last {window_min:g} min of training",
                  "| Run | t_min [s] | t_max [s] | t_μ [s] | σ [s] | n_laps,μ | n_bound,μ | seeds | seed range [s] "
                  "| first clean [min] |",
@@ -153,7 +155,8 @@ def training_section(runs: list[Run], labels: dict[Path, str], deps: list[Deploy
             first = f"{m['first_clean_mean']:.1f} ({m['first_clean_n']})" if m["first_clean_n"] else "—"
             lines.append(f"| {arm} | {_f(m['t_min'])} | {_f(m['t_max'])} | {_f(m['t_mean'])} | {_f(m['sigma'], 3)} | "
                          f"{m['n_laps_mean']:.1f} | {m['n_bound_mean']:.1f} | {len(ws)} | {_f(m['seed_range'])} | {first} |")
-        text += ["\n".join(lines), ""]
+        if cond in windows:
+            text += ["\n".join(lines), ""]
         best: dict[str, float] = {}
         for d in deps:
             if d.label == "baseline" and (d.track, d.tires) == cond and d.laps:

@@ -173,6 +173,21 @@ def test_ablation_row_gives_the_seed_range_and_the_time_to_the_first_clean_lap(t
     assert cells[7:10] == ["3", "1.00", "1.8 (2)"]  # range 11.5 - 10.5; first clean (1.0 + 2.5) / 2 min
 
 
+def test_transfer_training_window_and_first_clean_lap_are_on_the_transfer_track(tmp_path):
+    """A battery on the C-track (clean from 60 s), then one on the Y-track (clean from 150 s of
+    driving): the last-minutes table is the Y-track's, its first clean lap at 2.5 min."""
+    root = tmp_path / "sweep"
+    batteries = [{"number": 1, "track": "c_track", "driven_before_s": 0.0, "driven_after_s": 120.0, "wall_start": 100.0},
+                 {"number": 2, "track": "y_track", "driven_before_s": 120.0, "driven_after_s": 240.0, "wall_start": 200.0}]
+    make_run(root, "t0", config(seed=0), batteries=batteries,
+             events=[(110.0, 60.0, "lap", 10.0, 1), (205.0, 20.0, "lap", 8.0, 0), (210.0, 30.0, "lap", 7.5, 1)])
+    md = report(root, tmp_path / "out")
+    assert "### c_track, turbo tires: training before the transfer" in md
+    assert "### c_track, turbo tires: last" not in md
+    y = md.index("### y_track, turbo tires: last")
+    assert row(md[y:], "RL-MAP")[1] == "7.50" and row(md[y:], "RL-MAP")[9] == "2.5 (1)"
+
+
 def test_a_directory_without_runs_is_a_clear_error(tmp_path):
     (tmp_path / "empty").mkdir()
     for target, message in ((tmp_path / "empty", "no run directories"), (tmp_path / "missing", "is not a directory")):
