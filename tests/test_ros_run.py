@@ -64,9 +64,23 @@ def updating(run_dir: Path) -> bool:
 
 
 def assert_stopped_after(recorder: DriveRecorder, t: float, limit: float) -> float:
-    t_stop = wait_until(lambda: recorder.first_stop_after(t), 10.0, "a stop command")
-    assert t_stop - t < limit, f"stop {1e3 * (t_stop - t):.0f} ms after the kill (limit {1e3 * limit:.0f} ms)"
-    return t_stop
+    """Within ``limit`` of the kill at ``t`` the car's latest command is a stop (a car already
+    stopped by a fault when the process died counts: nothing drives it again). Returns the receipt
+    time of that stop."""
+    time.sleep(max(0.0, t + limit + 0.1 - time.monotonic()))  # + in-flight commands sent before the kill
+    by_limit = [c for c in recorder.since(0.0) if c[0] <= t + limit]
+    stops = [c[0] for c in by_limit if c[1] == 0.0 and c[2] == 0.0]
+    last_drive = max((c[0] for c in by_limit if not (c[1] == 0.0 and c[2] == 0.0)), default=-1.0)
+    if not stops or stops[-1] < last_drive:
+        deadline = time.monotonic() + 10.0
+        while recorder.first_stop_after(last_drive) is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        later = recorder.first_stop_after(last_drive)
+        when = "none within 10 s" if later is None else f"{1e3 * (later - t):.0f} ms after the kill"
+        raise AssertionError(f"the car was not stopped {1e3 * limit:.0f} ms after the kill (first stop: {when}); "
+                             f"commands (receipt time - kill, steer, speed): "
+                             f"{[(round(c[0] - t, 3), c[1], c[2]) for c in recorder.since(t - 0.2)[:12]]}")
+    return min(s for s in stops if s > last_drive)
 
 
 def test_training_records_laps_and_transitions_and_a_killed_trainer_stops_the_car(bridge, tmp_path):
