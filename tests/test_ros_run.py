@@ -117,7 +117,10 @@ def test_a_killed_acting_process_leaves_a_stop_as_the_last_command(bridge, tmp_p
         acting, _ = workers(run.pid)
         t_kill = time.monotonic()
         os.kill(acting, signal.SIGKILL)
-        assert_stopped_after(recorder, t_kill, 0.4 + 0.1)  # the guard's timeout, plus slack
+        try:
+            assert_stopped_after(recorder, t_kill, 0.4 + 0.1)  # the guard's timeout, plus slack
+        except AssertionError as e:
+            raise AssertionError(f"{e}\nthe run's output:\n{output(run)}") from None
         code = run.wait(90)
     finally:
         run.kill()
