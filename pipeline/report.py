@@ -127,7 +127,8 @@ def training_section(runs: list[Run], labels: dict[Path, str], deps: list[Deploy
     text = ["## Training", "",
             f"Last {window_min:g} minutes of each finished run's driving (the paper's ablation table): t_min, t_max, t_μ, σ over "
             "the clean training laps of all seeds pooled; n_laps (laps completed) and n_bound (boundary violations) "
-            "averaged over the seeds; seed range = max − min of the seeds' own t_μ in the window; first clean = minutes "
+            "averaged over the seeds (a seed without a clean lap in the window adds none to the lap times: the seeds column "
+            "says how many had one); seed range = max − min of the seeds' own t_μ in the window; first clean = minutes "
             "of driving to a run's first clean lap, averaged over the seeds that drove one (their count in brackets). "
             "Curves: clean training laps against driving time (the car's wall clock; the simulator runs faster than "
             "real time).", ""]
@@ -153,8 +154,10 @@ def training_section(runs: list[Run], labels: dict[Path, str], deps: list[Deploy
         for arm, ws in sorted(windows.get(cond, {}).items()):
             m = aggregate.window_row(ws)
             first = f"{m['first_clean_mean']:.1f} ({m['first_clean_n']})" if m["first_clean_n"] else "—"
+            with_laps = sum(bool(w["laps"]) for w in ws)
+            seeds = f"{len(ws)}" if with_laps == len(ws) else f"{len(ws)} ({with_laps} with clean laps)"
             lines.append(f"| {arm} | {_f(m['t_min'])} | {_f(m['t_max'])} | {_f(m['t_mean'])} | {_f(m['sigma'], 3)} | "
-                         f"{m['n_laps_mean']:.1f} | {m['n_bound_mean']:.1f} | {len(ws)} | {_f(m['seed_range'])} | {first} |")
+                         f"{m['n_laps_mean']:.1f} | {m['n_bound_mean']:.1f} | {seeds} | {_f(m['seed_range'])} | {first} |")
         if cond in windows:
             text += ["\n".join(lines), ""]
         best: dict[str, float] = {}

@@ -170,7 +170,8 @@ def test_ablation_row_gives_the_seed_range_and_the_time_to_the_first_clean_lap(t
              events=[(101.0, 120.0, "lap", 12.5, 0), (102.0, 125.0, "violation", "", "")])
     md = report(root, tmp_path / "out")
     cells = row(md, "E2E")  # one arm: no algorithm in its name
-    assert cells[7:10] == ["3", "1.00", "1.8 (2)"]  # range 11.5 - 10.5; first clean (1.0 + 2.5) / 2 min
+    # seed 2 had no clean lap; range 11.5 - 10.5; first clean (1.0 + 2.5) / 2 min
+    assert cells[7:10] == ["3 (2 with clean laps)", "1.00", "1.8 (2)"]
 
 
 def test_transfer_training_window_and_first_clean_lap_are_on_the_transfer_track(tmp_path):
