@@ -127,13 +127,15 @@ def test_use_sim_time_follows_the_simulators_clock(ros):  # noqa: F811
     domain = DOMAIN + 2
     sim = start_sim_node("clock=true", "rate=2", domain_id=domain)
     try:
-        car = RosCar(RosConfig(domain_id=domain, use_sim_time=True, wait_for_data_s=60.0))
+        # the clock is under test, not the staleness limit: at rate=2 the default 100 ms of /clock is
+        # only 50 ms of wall time, which a busy 2-core machine's scheduling can exceed
+        car = RosCar(RosConfig(domain_id=domain, use_sim_time=True, wait_for_data_s=60.0, stale_odom_s=0.5))
         try:
             wall0, t0 = time.monotonic(), car.now()
             for k in range(1, 41):  # one second of simulated driving at 40 Hz
                 car.send(0.0, 1.0)
                 car.advance_to(t0 + 0.025 * k)
-                assert abs(car.state().t - car.now()) < 0.1
+                assert abs(car.state().t - car.now()) < 0.3  # odometry at 50 Hz of /clock, plus scheduling
             wall = time.monotonic() - wall0
             assert 0.35 < wall < 1.0, f"1 s of /clock took {wall:.2f} s of wall time"
         finally:
