@@ -98,18 +98,30 @@ def combined(group: list[Deployment]) -> dict:
             "verdict": "ok" if not capped else f"capped {capped}/{len(group)}"}
 
 
+def _battery_of(run: Run, event: dict) -> dict | None:
+    """The battery an event happened in: the last one started before it (None for runs from before
+    batteries were recorded)."""
+    wall = float(event["wall_time"])
+    before = [b for b in run.summary.get("batteries", []) if b.get("wall_start") is not None and b["wall_start"] <= wall]
+    return before[-1] if before else None
+
+
 def driving_time(run: Run, event: dict) -> float:
     """Seconds of driving of the run when an event happened: the battery's start plus the car's
     clock (each battery starts a fresh car at 0 s)."""
-    wall = float(event["wall_time"])
-    before = [b for b in run.summary.get("batteries", []) if b.get("wall_start") is not None and b["wall_start"] <= wall]
-    return (before[-1]["driven_before_s"] if before else 0.0) + float(event["sim_time"])
+    battery = _battery_of(run, event)
+    return (battery["driven_before_s"] if battery else 0.0) + float(event["sim_time"])
 
 
 def event_track(run: Run, event: dict) -> str:
-    wall = float(event["wall_time"])
-    before = [b for b in run.summary.get("batteries", []) if b.get("wall_start") is not None and b["wall_start"] <= wall]
-    return before[-1]["track"] if before else run.config["track"]["name"]
+    battery = _battery_of(run, event)
+    return battery["track"] if battery else run.config["track"]["name"]
+
+
+def last_track(run: Run) -> str:
+    """The track of the run's last battery: where its last minutes of training were driven."""
+    batteries = run.summary.get("batteries")
+    return batteries[-1]["track"] if batteries else run.config["track"]["name"]
 
 
 def training_laps(run: Run) -> list[tuple[float, float, str]]:
@@ -127,12 +139,10 @@ def training_window(run: Run, minutes: float = 3.0) -> dict:
         (driving_time(run, e) for e in events), default=0.0)
     last = [e for e in events if driving_time(run, e) > driven - 60.0 * minutes]
     laps = [e for e in last if e["event"] == "lap"]
-    track = event_track(run, events[-1]) if events else None  # the window's track (a transfer run's last)
-    clean = [driving_time(run, e) for e in events
-             if e["event"] == "lap" and e["clean"] == "1" and event_track(run, e) == track]
+    firsts = [minutes for minutes, _, track in training_laps(run) if track == last_track(run)]
     return {"n_laps": len(laps), "n_bound": sum(e["event"] == "violation" for e in last),
             "laps": [float(e["lap_time"]) for e in laps if e["clean"] == "1"],
-            "first_clean_min": min(clean) / 60.0 if clean else None}
+            "first_clean_min": min(firsts) if firsts else None}
 
 
 def window_row(windows: list[dict]) -> dict:
@@ -144,5 +154,5 @@ def window_row(windows: list[dict]) -> dict:
     firsts = [w["first_clean_min"] for w in windows if w.get("first_clean_min") is not None]
     return {**lap_time_stats([t for w in windows for t in w["laps"]]),
             "n_laps_mean": sum(w["n_laps"] for w in windows) / n, "n_bound_mean": sum(w["n_bound"] for w in windows) / n,
-            "seed_range": max(means) - min(means) if len(means) > 1 else None,
+            "seed_range": max(means) - min(means) if len(means) > 1 else None, "seeds_with_laps": len(means),
             "first_clean_mean": sum(firsts) / len(firsts) if firsts else None, "first_clean_n": len(firsts)}

@@ -121,6 +121,21 @@ def deployment_section(deps: list[Deployment], base_of: dict[str, str], out: Pat
     return text
 
 
+def window_table(heading: str, arms: dict[str, list[dict]]) -> list[str]:
+    """The last-minutes table of one condition: a row per arm from its seeds' windows."""
+    lines = [heading,
+             "| Run | t_min [s] | t_max [s] | t_μ [s] | σ [s] | n_laps,μ | n_bound,μ | seeds | seed range [s] "
+             "| first clean [min] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for arm, ws in sorted(arms.items()):
+        m = aggregate.window_row(ws)
+        first = f"{m['first_clean_mean']:.1f} ({m['first_clean_n']})" if m["first_clean_n"] else "—"
+        seeds = f"{len(ws)}" if m["seeds_with_laps"] == len(ws) else f"{len(ws)} ({m['seeds_with_laps']} with clean laps)"
+        lines.append(f"| {arm} | {_f(m['t_min'])} | {_f(m['t_max'])} | {_f(m['t_mean'])} | {_f(m['sigma'], 3)} | "
+                     f"{m['n_laps_mean']:.1f} | {m['n_bound_mean']:.1f} | {seeds} | {_f(m['seed_range'])} | {first} |")
+    return lines
+
+
 def training_section(runs: list[Run], labels: dict[Path, str], deps: list[Deployment], base_of: dict[str, str],
                      out: Path, window_min: float) -> list[str]:
     """Per condition: training curves, the band over seeds, and the last-minutes table."""
@@ -140,26 +155,14 @@ def training_section(runs: list[Run], labels: dict[Path, str], deps: list[Deploy
         tires = r.config["tires"]["name"]
         for minutes, lap, track in aggregate.training_laps(r):
             curves[(track, tires)].setdefault((labels[r.path], r.config["seed"], str(r.path)), []).append((minutes, lap))
-        batteries = r.summary.get("batteries")
-        last_track = batteries[-1]["track"] if batteries else r.config["track"]["name"]
-        windows[(last_track, tires)][labels[r.path]].append(aggregate.training_window(r, window_min))
+        windows[(aggregate.last_track(r), tires)][labels[r.path]].append(aggregate.training_window(r, window_min))
     for cond in sorted(set(curves) | set(windows)):
         track, tires = cond
-        if cond not in windows:  # only the first track of transfer runs: its curves, no last minutes
-            text += [f"### {track}, {tires} tires: training before the transfer", ""]
-        lines = [f"### {track}, {tires} tires: last {window_min:g} min of training",
-                 "| Run | t_min [s] | t_max [s] | t_μ [s] | σ [s] | n_laps,μ | n_bound,μ | seeds | seed range [s] "
-                 "| first clean [min] |",
-                 "|---|---|---|---|---|---|---|---|---|---|"]
-        for arm, ws in sorted(windows.get(cond, {}).items()):
-            m = aggregate.window_row(ws)
-            first = f"{m['first_clean_mean']:.1f} ({m['first_clean_n']})" if m["first_clean_n"] else "—"
-            with_laps = sum(bool(w["laps"]) for w in ws)
-            seeds = f"{len(ws)}" if with_laps == len(ws) else f"{len(ws)} ({with_laps} with clean laps)"
-            lines.append(f"| {arm} | {_f(m['t_min'])} | {_f(m['t_max'])} | {_f(m['t_mean'])} | {_f(m['sigma'], 3)} | "
-                         f"{m['n_laps_mean']:.1f} | {m['n_bound_mean']:.1f} | {seeds} | {_f(m['seed_range'])} | {first} |")
         if cond in windows:
-            text += ["\n".join(lines), ""]
+            text += ["\n".join(window_table(f"### {track}, {tires} tires: last {window_min:g} min of training",
+                                             windows[cond])), ""]
+        else:  # only the first track of transfer runs: its curves, no last minutes
+            text += [f"### {track}, {tires} tires: training before the transfer", ""]
         best: dict[str, float] = {}
         for d in deps:
             if d.label == "baseline" and (d.track, d.tires) == cond and d.laps:

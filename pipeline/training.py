@@ -24,7 +24,7 @@ from pipeline.monitoring import TrainingMonitor
 from pipeline.plots import LapProfile
 from pipeline.runs import FAILURE, SUMMARY, read_json, write_json
 
-log = logging.getLogger("pipeline.train")
+log = logging.getLogger("pipeline.train")  # the run's log lines keep the entry point's name
 
 
 def learner_config(cfg: dict) -> LearnerConfig:
