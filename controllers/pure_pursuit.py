@@ -74,6 +74,11 @@ class PursuitBase(Controller):
 
     def compute(self, state: CarState, scan: Scan | None) -> tuple[float, float]:
         s, d, eta, L = self.lookahead(state)
+        if abs(eta) > math.pi / 2:
+            # The look-ahead point is behind the car (a spun car, a wrong-way start): sin(eta) is
+            # near 0 there, and both steering laws would drive straight on, away from the raceline.
+            # Turn towards it as tightly as the law turns for a point abeam at the minimum look-ahead.
+            eta, L = math.copysign(math.pi / 2, eta), self.p.lookahead_min
         return self.rate_limited(self.steering(state, eta, L)), self.speed(state, s, d)
 
 

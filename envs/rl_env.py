@@ -277,7 +277,7 @@ class RacingEnv(gym.Env):
     def _recover(self, stats: StepStats) -> None:
         """Base/recovery controller back to the raceline; the car keeps driving, no transitions."""
         c = self.cfg
-        t0 = self.car.now()
+        t0, start = self.car.now(), self._tick
         controller = self.base if c.mode == "residual" else self.recovery
         while True:
             t_prev = self.car.now()
@@ -290,14 +290,15 @@ class RacingEnv(gym.Env):
             if self.budget_s is not None and self.curricula.driven_s >= self.budget_s:
                 return  # the battery is over mid-recovery: the next step truncates and stops the run
             if self.car.now() - t0 > c.max_recovery_time:
-                self._recovery_failed(t)
+                self._recovery_failed(start, t)
                 return
 
-    def _recovery_failed(self, t: Tick) -> None:
+    def _recovery_failed(self, start: Tick, t: Tick) -> None:
         """A simulated car that could not be driven back is put back on the raceline, standing;
         a real car is stopped and the run ends with an error."""
         msg = (f"recovery did not realign the car within {self.cfg.max_recovery_time:.0f} s "
-               f"(d={t.d:.2f} m, dpsi={t.dpsi:.2f} rad)")
+               f"(from d={start.d:.2f} m, dpsi={start.dpsi:.2f} rad, v_x={start.state.v_x:.1f} m/s "
+               f"to d={t.d:.2f} m, dpsi={t.dpsi:.2f} rad)")
         if not hasattr(self.car, "place"):
             self.car.stop()
             raise RuntimeError(msg + ": the car was stopped")

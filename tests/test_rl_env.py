@@ -10,6 +10,7 @@ from gymnasium.utils.env_checker import check_env
 from controllers import make_controller
 from controllers.base import Controller
 from envs.rl_env import Curricula, RacingEnv, RLConfig
+from envs.car import Car
 from envs.sim import SimCar, SimEffects, VehicleParams
 from envs.sim import dynamics as dyn
 
@@ -123,6 +124,25 @@ def test_violation_is_terminal_with_penalty_then_recovery_starts_a_new_episode(c
     assert st.v_x > 1.0
 
 
+@pytest.mark.parametrize("base", ["pp", "map"])
+def test_recovery_turns_a_spun_car_around(c_track, turbo, base):
+    """A car facing the wrong way has its look-ahead point behind it: the recovery must turn it
+    around and realign it, not drive it away (on a car over ROS a failed recovery ends the run)."""
+    env, car = make(c_track, turbo, base=make_controller({"name": base}, c_track, VEH, "turbo"))
+    env.reset()
+    for _ in range(10):
+        env.step(np.zeros(2))
+    s = env._tick.s  # 1 m right of the raceline, turned 137 degrees clockwise (its point behind, left), 3 m/s
+    x, y = c_track.raceline.curve.to_cartesian(s, -1.0)
+    car.place((x, y, c_track.raceline.curve.at(s)[2] - 2.4), speed=3.0)
+    _, _, term, _, info = env.step(np.zeros(2))
+    assert term
+    t0 = car.now()
+    env.reset()
+    assert car.now() - t0 < 12.0  # within max_recovery_time (20 s): the car was not put back
+    assert env._tick.inside and abs(env._tick.dpsi) < 0.2 and abs(env._tick.d) < 0.4
+
+
 def test_heading_filter_is_terminal_but_not_a_violation(c_track, turbo):
     env, car = make(c_track, turbo)
     env.reset()
@@ -214,6 +234,42 @@ def test_hopeless_recovery_puts_a_simulated_car_back_on_the_line(c_track, turbo)
     env.reset()
     assert car.now() - t0 == pytest.approx(2.0, abs=0.1)  # tried for max_recovery_time, time went on
     assert env._tick.inside and abs(env._tick.d) < 0.05 and abs(env._tick.dpsi) < 0.05
+
+
+class UnplaceableCar(Car):
+    """A simulated car behind the bare ``Car`` port: like a real car, nobody can carry it back."""
+
+    def __init__(self, sim: SimCar):
+        self.sim = sim
+        self.rear_axle_offset = sim.rear_axle_offset
+
+    def now(self):
+        return self.sim.now()
+
+    def state(self):
+        return self.sim.state()
+
+    def scan(self):
+        return self.sim.scan()
+
+    def send(self, steer, speed):
+        self.sim.send(steer, speed)
+
+    def advance_to(self, t):
+        self.sim.advance_to(t)
+
+
+def test_hopeless_recovery_stops_a_real_car_with_an_error(c_track, turbo):
+    sim = RecordingCar(c_track, VEH, turbo, SimEffects.none(), lidar=None)
+    sim.sent = []
+    base = Constant(0.0, 2.0)
+    env = RacingEnv(UnplaceableCar(sim), c_track, base, base, RLConfig(max_recovery_time=2.0))
+    env.reset()
+    sim.x[dyn.PSI] += 1.2
+    assert env.step(np.zeros(2))[2]
+    with pytest.raises(RuntimeError, match=r"did not realign the car within 2 s \(from d=.*dpsi=1\.\d+ rad.*the car was stopped"):
+        env.reset()
+    assert sim.sent[-1] == (0.0, 0.0)
 
 
 def test_driving_budget_ends_a_recovery_and_truncates_the_next_step(c_track, turbo):

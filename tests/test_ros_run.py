@@ -39,9 +39,14 @@ def start_run(run_dir: Path, *overrides: str) -> subprocess.Popen:
     return proc
 
 
-def output(proc: subprocess.Popen) -> str:
+def output(proc: subprocess.Popen, run_dir: Path | None = None) -> str:
+    """The run's last output, and (with ``run_dir``) its events: what a failure report needs."""
     proc.log.seek(0)  # type: ignore[attr-defined]
-    return proc.log.read()[-4000:]  # type: ignore[attr-defined]
+    text = proc.log.read()[-4000:]  # type: ignore[attr-defined]
+    events = run_dir / "events.csv" if run_dir else None
+    if events and events.is_file():
+        text += "\nevents.csv:\n" + "\n".join(events.read_text().splitlines()[-20:])
+    return text
 
 
 def workers(pid: int) -> tuple[int, int]:
@@ -89,13 +94,13 @@ def test_training_records_laps_and_transitions_and_a_killed_trainer_stops_the_ca
     try:
         wait_until(lambda: laps(tmp_path) >= 1 and updating(tmp_path) or run.poll() is not None, 150.0,
                    "a lap and SAC updates")
-        assert run.poll() is None, output(run)
+        assert run.poll() is None, output(run, tmp_path)
         _, trainer = workers(run.pid)
         t_kill = time.monotonic()
         os.kill(trainer, signal.SIGKILL)
         # the orchestrator's and the car's watchdog's 20 ms polls, plus a shared 2-core machine's scheduling
         t_stop = assert_stopped_after(recorder, t_kill, 0.25)
-        assert run.wait(90) == 0, output(run)
+        assert run.wait(90) == 0, output(run, tmp_path)
     finally:
         run.kill()
     assert all((s, v) == (0.0, 0.0) for _, s, v in recorder.since(t_stop)), "the car drove on after the stop"
