@@ -40,7 +40,8 @@ rl:                    # the environment side of the paper's hyperparameter tabl
   realign_offset: 0.4
   max_recovery_time: 20.0
 
-recovery:              # E2E only: drives back to the raceline after a terminal
+recovery:              # drives back to the raceline after a terminal where the base cannot: E2E (no base) and
+                       # FTG (reactive: it would drive a turned car the wrong way round); PP and MAP recover themselves
   name: pp
   speed_scale: 0.5
 

@@ -1,6 +1,6 @@
 """The residual-RL racing environment of the paper over the ``Car`` port (gymnasium), with its state
-machine: on a terminal state the agent is switched off, the base (or recovery) controller drives
-back to the raceline without stopping, and the next ``reset()`` returns once the heading is
+machine: on a terminal state the agent is switched off, the recovery controller (the base itself
+when it follows the raceline, PP for E2E and FTG) drives back to the raceline without stopping, and the next ``reset()`` returns once the heading is
 realigned, so collection never pauses and recovery frames are never RL transitions.
 
 Action (normalised to [-1, 1]^2):
@@ -275,10 +275,10 @@ class RacingEnv(gym.Env):
         return self.observation(self._tick), {}
 
     def _recover(self, stats: StepStats) -> None:
-        """Base/recovery controller back to the raceline; the car keeps driving, no transitions."""
+        """The recovery controller back to the raceline; the car keeps driving, no transitions."""
         c = self.cfg
         t0, start = self.car.now(), self._tick
-        controller = self.base if c.mode == "residual" else self.recovery
+        controller = self.recovery
         while True:
             t_prev = self.car.now()
             self._drive_until(self.car.now() + self._tick_dt, controller, add_residual=False, stats=stats,

@@ -83,5 +83,8 @@ def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=No
     if c["controller"]["name"] == "mpc" and rl.mode == "residual":
         raise ValueError("MPC is a reference controller, not a residual base (its constraints fight the residual); "
                          "use controller=pp|map|ftg")
-    recovery = make_controller(c["recovery"], track, vehicle, tires) if rl.mode == "e2e" else base
+    # The base drives back after a terminal (the paper's state machine) when it follows the raceline;
+    # FTG only reacts to the LiDAR: facing the wrong way it drives the track backwards, and off the
+    # track it follows the open space, so it would never realign. E2E has no base at all.
+    recovery = base if base is not None and base.uses_raceline else make_controller(c["recovery"], track, vehicle, tires)
     return RacingEnv(car, track, base, recovery, rl, EventLog(events), gate, curricula, curricula_file, budget_s)

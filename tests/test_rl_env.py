@@ -143,6 +143,35 @@ def test_recovery_turns_a_spun_car_around(c_track, turbo, base):
     assert env._tick.inside and abs(env._tick.dpsi) < 0.2 and abs(env._tick.d) < 0.4
 
 
+def composed_env(*overrides: str) -> RacingEnv:
+    from hydra import compose, initialize_config_dir
+
+    from pipeline.factory import CONF_DIR, make_rl_env
+
+    with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
+        return make_rl_env(compose("train", overrides=list(overrides)))
+
+
+def test_pursuit_bases_recover_themselves_and_ftg_hands_over_to_the_raceline_controller():
+    """FTG only reacts to the LiDAR: turned around, it drives the track the wrong way round and would
+    never realign, so the recovery controller (PP) drives back for it; PP and MAP drive back themselves."""
+    env = composed_env("controller=map")
+    assert env.recovery is env.base
+    env = composed_env("controller=ftg")
+    assert env.recovery is not env.base and env.recovery.uses_raceline
+    env.reset(seed=0)
+    for _ in range(60):
+        env.step(np.zeros(2))
+    s = env._tick.s
+    x, y, heading, _ = env.track.raceline.curve.at(s)
+    env.car.place((x, y, heading + 1.5), speed=3.0)
+    assert env.step(np.zeros(2))[2]
+    t0 = env.car.now()
+    env.reset()
+    assert env.car.now() - t0 < 10.0
+    assert env._tick.inside and abs(env._tick.dpsi) < 0.2 and abs(env._tick.d) < 0.4
+
+
 def test_heading_filter_is_terminal_but_not_a_violation(c_track, turbo):
     env, car = make(c_track, turbo)
     env.reset()
