@@ -108,7 +108,7 @@ def test_every_experiment_composes_and_sweeps_what_the_paper_does(composed):
     assert params["ablation"]["seed"] == "0,1,2,3,4"
     assert list(params["seeds"])[0] == list(params["ablation"])[0] == "seed"  # seeds outermost: partial sweeps stay whole
     e2e = composed("+experiment=controllers", "+variant=e2e_3_batteries")
-    assert (e2e.controller.name, e2e.batteries, e2e.minutes) == ("none", 3, 20.0)
+    assert (e2e.controller.name, e2e.batteries, e2e.minutes) == ("none", 3, 27.3)  # the paper's 82 min in all
     transfer = composed("+experiment=transfer", "seed=2")
     assert (transfer.track.name, transfer.transfer_track, transfer.batteries) == ("c_track", "y_track", 2)
     sync = composed("+experiment=ablation", "+variant=hdra_td3_sync")

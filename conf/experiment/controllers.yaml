@@ -1,8 +1,8 @@
 # @package _global_
 # The paper's controller comparison (Fig. 3, Table 4): RL-PP, RL-MAP, RL-FTG and E2E on the C-track
-# with Turbo tires, one battery (20 min of driving) each; E2E goes on to three batteries in the same
-# run, deployed after each (conf/variant/e2e_3_batteries.yaml). Every run deploys its base controller
-# alongside (PP, MAP, FTG; MAP for E2E).
+# with Turbo tires, one battery (20 min of driving) each; E2E drives three batteries of 27.3 min in
+# the same run (the paper's 29 and 82 min), deployed after each (conf/variant/e2e_3_batteries.yaml).
+# Every run deploys its base controller alongside (PP, MAP, FTG; MAP for E2E).
 #   python -m pipeline.train -m +experiment=controllers
 #   python -m pipeline.report sweeps/controllers/<time>
 defaults:

@@ -6,8 +6,8 @@
 defaults:
   - submitit_slurm
 
-timeout_min: 180      # the longest run, E2E over three batteries (60 min of driving, 3 deployments), takes
-                      # 30-45 min on 2 shared cores; ablation runs (40 min of driving) about 25 min
+timeout_min: 180      # the longest run, E2E over three batteries (82 min of driving, 3 deployments), takes
+                      # 30-60 min on 2 shared cores; ablation runs (40 min of driving) about 25 min
 cpus_per_task: 3      # acting and training processes, plus the orchestrator and the deployments
 mem_gb: 8             # three Python processes with torch (~0.5 GB each) and the page cache of the replay buffer
                       # (memory-mapped on disk in the run directory, ~1 GB at buffer_size 1e6)
