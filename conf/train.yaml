@@ -36,9 +36,10 @@ rl:                    # the environment side of the paper's hyperparameter tabl
   penalty: 10.0        # p
   psi_filter: [0.5235987755982988, 1.5707963267948966]   # [pi/6, pi/2]
   psi_filter_step: 0.05
-  realign_heading: 0.2
-  realign_offset: 0.4
-  max_recovery_time: 20.0
+  realign_heading: 0.2     # rad: a recovery hands back once the heading is this close to the raceline's ...
+  realign_offset: 0.4      # m: ... and the car this close to it, inside the track
+  recovery_speed_max: 3.0  # m/s: recoveries drive at most this fast
+  max_recovery_time: 20.0  # s: then a simulated car is put back on the line, a real one stopped (run error)
 
 recovery:              # drives back to the raceline after a terminal where the base cannot: E2E (no base) and
                        # FTG (reactive: it would drive a turned car the wrong way round); PP and MAP recover themselves
