@@ -4,6 +4,9 @@ Module-level so that it pickles into the collector's worker process (spawn start
 """
 from __future__ import annotations
 
+import logging
+import multiprocessing as mp
+import sys
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -12,6 +15,8 @@ from torchrl.envs import GymWrapper
 
 from envs.rl_env import Curricula
 from pipeline.factory import make_rl_env
+
+log = logging.getLogger("collectors.env_factory")
 
 
 def make_env(counters=None, *, cfg: Mapping[str, Any], seed: int = 0, run_dir: str | Path | None = None,
@@ -26,11 +31,14 @@ def make_env(counters=None, *, cfg: Mapping[str, Any], seed: int = 0, run_dir: s
     events = curricula_file = curricula = None
     if run_dir is not None:
         run_dir = Path(run_dir)
+        log_to(run_dir / "acting.log")
         events, curricula_file = run_dir / "events.csv", run_dir / "curricula.json"
         if curricula_file.is_file():
             curricula = Curricula.load(curricula_file)
     env = make_rl_env(cfg, seed=seed, events=events, gate=counters, curricula=curricula, curricula_file=curricula_file,
                       budget_s=budget_s)
+    log.info("acting on %s: %s mode, base %s, recovery %s, %s", type(env.car).__name__, env.cfg.mode,
+             type(env.base).__name__ if env.base else "none", type(env.recovery).__name__, env.track.name)
     if counters is not None and hasattr(env.car, "halt_when"):  # a real car: stop as soon as the run ends
         env.car.halt_when(lambda: real_car_halt_reason(counters))
     return GymWrapper(env, device="cpu")
@@ -46,3 +54,19 @@ def real_car_halt_reason(counters) -> str | None:
     if counters.stop:
         return "the run is stopping"
     return None
+
+
+def log_to(path: Path) -> None:
+    """In a spawned worker (the acting process), log INFO and above to ``path`` and stderr.
+
+    A spawned process starts without the entry point's logging, so its warnings (car faults,
+    watchdog stops, a failed recovery) would reach only the terminal, and none of the run's files.
+    """
+    root = logging.getLogger()
+    if mp.current_process().name == "MainProcess" or any(isinstance(h, logging.FileHandler) for h in root.handlers):
+        return
+    fmt = logging.Formatter("[%(asctime)s][%(process)d][%(name)s][%(levelname)s] - %(message)s")
+    for handler in (logging.FileHandler(path), logging.StreamHandler(sys.stderr)):
+        handler.setFormatter(fmt)
+        root.addHandler(handler)
+    root.setLevel(logging.INFO)

@@ -109,6 +109,8 @@ def test_training_records_laps_and_transitions_and_a_killed_trainer_stops_the_ca
     learner = json.loads((tmp_path / "learner" / "summary.json").read_text())
     assert learner["buffer_len"] > 50 and learner["env_steps"] >= learner["buffer_len"]
     assert laps(tmp_path) >= 1
+    acting_log = (tmp_path / "acting.log").read_text()  # the car's own safety messages are in the run directory
+    assert "acting on RosCar" in acting_log and "halting the car: the training process died" in acting_log
 
 
 def test_a_killed_acting_process_leaves_a_stop_as_the_last_command(bridge, tmp_path):

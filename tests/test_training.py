@@ -63,6 +63,7 @@ def test_resume_continues_counters_buffer_and_curricula(tmp_path):
     buffer_len = json.loads((tmp_path / "learner" / "summary.json").read_text())["buffer_len"]
     # every RL step is a transition (a few are still held back by HDRA / n-step at the end)
     assert 29.0 < driven < 35.0 and 30 < buffer_len <= first["env_steps"] <= buffer_len + 10
+    assert "acting on SimCar: residual mode, base MAPController" in (tmp_path / "acting.log").read_text()
     train(f"resume={tmp_path}", "minutes=0.5", "deploy=false", "baseline=false", f"hydra.run.dir={tmp_path / 'hydra'}")
     second = torch.load(tmp_path / "learner" / "checkpoint.pt", weights_only=False)["counters"]
     assert second["env_steps"] > first["env_steps"] and second["updates"] > first["updates"]
