@@ -2,10 +2,13 @@
 
     python -m pipeline.report sweeps/seeds/<time> [--out DIR] [--window-min 3] [--title ...] [--reading FILE]
     python -m pipeline.report sweeps/*/<time> --out docs/results --markdown RESULTS.md --reading docs/results_reading.md
+    python -m pipeline.report docs/results/sweeps_seeds sweeps/controllers/<time> --out docs/results ...  # a committed report as it is
 
 Reads every run directory under the sweep directory (``pipeline.runs``) and writes into ``--out``
 (default ``<sweep dir>/report``) ``report.md`` (also printed) and the figures it links; with
-several sweeps, one subdirectory of ``--out`` each and one Markdown file with all of them:
+several sweeps, one subdirectory of ``--out`` each and one Markdown file with all of them (a
+directory with a ``report.md`` and no runs, e.g. a committed report of a sweep whose run
+directories are gone, goes into it as it was generated):
 
 - runs: status (done, failed with the error, incomplete), arm, condition, seed, driving and wall time;
   the tables and figures below aggregate the done runs;
@@ -224,10 +227,21 @@ def combine(parts: list[tuple[str, Path]], markdown: Path, title: str | None = N
     return "\n".join(text)
 
 
+def part(source: Path, out: Path, window_min: float) -> tuple[str, Path]:
+    """One section of a combined report: a sweep's report, generated into ``out/<parent>_<name>``, or a
+    report generated before (a directory with ``report.md`` and its figures, no runs: run directories
+    are large and stay local, their reports are committed), included as it was generated."""
+    if (source / "report.md").is_file() and not find_runs(source):
+        return (source / "report.md").read_text(), source
+    dest = out / f"{source.resolve().parent.name}_{source.resolve().name}"
+    return report(source, dest, window_min), dest
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("sweeps", type=Path, nargs="+",
-                    help="sweep directories (or any directories with run directories under them)")
+                    help="sweep directories (or any directories with run directories under them); with several, "
+                         "also directories of reports generated before (report.md, no runs), included as they are")
     ap.add_argument("--out", type=Path, default=None,
                     help="where report.md and the figures go (default <sweep>/report; with several sweeps, required)")
     ap.add_argument("--markdown", type=Path, default=None, help="the Markdown file (default <out>/report.md)")
@@ -242,8 +256,7 @@ def main() -> None:
         if len(args.sweeps) == 1:
             md = report(args.sweeps[0], out, args.window_min, args.title)
         else:
-            dirs = [out / f"{s.resolve().parent.name}_{s.resolve().name}" for s in args.sweeps]
-            parts = [(report(s, d, args.window_min), d) for s, d in zip(args.sweeps, dirs)]
+            parts = [part(s, out, args.window_min) for s in args.sweeps]
             command = "python -m pipeline.report " + " ".join(shlex.quote(a) for a in sys.argv[1:])
             md = combine(parts, args.markdown or out / "report.md", args.title, command)
     except (FileNotFoundError, ValueError) as e:
