@@ -1,7 +1,8 @@
 """The residual-RL racing environment of the paper over the ``Car`` port (gymnasium), with its state
 machine: on a terminal state the agent is switched off, the recovery controller (the base itself
-when it follows the raceline, PP for E2E and FTG) drives back to the raceline without stopping, and the next ``reset()`` returns once the heading is
-realigned, so collection never pauses and recovery frames are never RL transitions.
+when it follows the raceline, PP for E2E and FTG) drives back to the raceline without stopping,
+and the next ``reset()`` returns once the car is realigned, so collection never pauses and
+recovery frames are never RL transitions.
 
 Action (normalised to [-1, 1]^2):
 - residual mode: u = u_base + u_RL, delta_RL in [-0.15, 0.15] rad, v_RL in [-0.5, 2] m/s, the latest
