@@ -107,16 +107,16 @@ def test_every_experiment_composes_and_sweeps_what_the_paper_does(composed):
     assert params["seeds"] == {"+variant": "c_track_turbo,c_track_tpu,y_track_turbo", "seed": "0,1,2"}
     assert params["ablation"]["seed"] == "0,1,2,3,4"
     assert list(params["seeds"])[0] == list(params["ablation"])[0] == "seed"  # seeds outermost: partial sweeps stay whole
-    e2e = composed("+experiment=controllers", "+variant=e2e_3_batteries")
+    e2e = composed("+variant=e2e_3_batteries", "+experiment=controllers")  # the order of the sweep's jobs
     assert (e2e.controller.name, e2e.batteries, e2e.minutes) == ("none", 3, 27.3)  # the paper's 82 min in all
     transfer = composed("+experiment=transfer", "seed=2")
     assert (transfer.track.name, transfer.transfer_track, transfer.batteries) == ("c_track", "y_track", 2)
-    sync = composed("+experiment=ablation", "+variant=hdra_td3_sync")
+    sync = composed("+variant=hdra_td3_sync", "+experiment=ablation")
     assert (sync.minutes, sync.deploy, sync.algo["async"], sync.algo.n_step, sync.algo.hdra) == (40.0, False, False, 3, True)
     assert sync.algo.utd == 1.07  # a third of the async update rate, as on the car
-    tpu = composed("+experiment=seeds", "+variant=c_track_tpu")
+    tpu = composed("+variant=c_track_tpu", "+experiment=seeds")
     assert (tpu.track.name, tpu.tires.name, list(tpu.references)) == ("c_track", "tpu", ["mpc"])
-    assert list(composed("+experiment=seeds", "+variant=c_track_tpu", "seed=2").references) == []  # MPC once per condition
+    assert list(composed("+variant=c_track_tpu", "seed=2", "+experiment=seeds").references) == []  # MPC once per condition
 
 
 def test_local_launcher_caps_parallel_runs_to_the_cores(composed):

@@ -10,7 +10,8 @@ defaults:
   - override /tires: turbo
 
 seed: 0
-minutes: 20.0
+# minutes: train.yaml's 20, not set here: the sweep composes each +variant before this file, so a value
+# here would override E2E's 27.3
 
 hydra:
   sweep:
