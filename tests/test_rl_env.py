@@ -124,6 +124,17 @@ def test_violation_is_terminal_with_penalty_then_recovery_starts_a_new_episode(c
     assert st.v_x > 1.0
 
 
+def recovery_time(env: RacingEnv, car, pose: tuple[float, float, float], speed: float) -> float:
+    """Put the car at ``pose`` (a terminal there), let the recovery drive back; its duration [s],
+    once the car is realigned (inside, on the raceline, its heading)."""
+    car.place(pose, speed=speed)
+    assert env.step(np.zeros(2))[2]
+    t0 = car.now()
+    env.reset()
+    assert env._tick.inside and abs(env._tick.dpsi) < 0.2 and abs(env._tick.d) < 0.4
+    return car.now() - t0
+
+
 @pytest.mark.parametrize("base", ["pp", "map"])
 def test_recovery_turns_a_spun_car_around(c_track, turbo, base):
     """A car facing the wrong way has its look-ahead point behind it: the recovery must turn it
@@ -134,13 +145,8 @@ def test_recovery_turns_a_spun_car_around(c_track, turbo, base):
         env.step(np.zeros(2))
     s = env._tick.s  # 1 m right of the raceline, turned 137 degrees clockwise (its point behind, left), 3 m/s
     x, y = c_track.raceline.curve.to_cartesian(s, -1.0)
-    car.place((x, y, c_track.raceline.curve.at(s)[2] - 2.4), speed=3.0)
-    _, _, term, _, info = env.step(np.zeros(2))
-    assert term
-    t0 = car.now()
-    env.reset()
-    assert car.now() - t0 < 12.0  # within max_recovery_time (20 s): the car was not put back
-    assert env._tick.inside and abs(env._tick.dpsi) < 0.2 and abs(env._tick.d) < 0.4
+    # well within max_recovery_time (20 s): the car was not put back
+    assert recovery_time(env, car, (x, y, c_track.raceline.curve.at(s)[2] - 2.4), speed=3.0) < 12.0
 
 
 def composed_env(*overrides: str) -> RacingEnv:
@@ -164,12 +170,7 @@ def test_pursuit_bases_recover_themselves_and_ftg_hands_over_to_the_raceline_con
         env.step(np.zeros(2))
     s = env._tick.s
     x, y, heading, _ = env.track.raceline.curve.at(s)
-    env.car.place((x, y, heading + 1.5), speed=3.0)
-    assert env.step(np.zeros(2))[2]
-    t0 = env.car.now()
-    env.reset()
-    assert env.car.now() - t0 < 10.0
-    assert env._tick.inside and abs(env._tick.dpsi) < 0.2 and abs(env._tick.d) < 0.4
+    assert recovery_time(env, env.car, (x, y, heading + 1.5), speed=3.0) < 10.0
 
 
 def test_heading_filter_is_terminal_but_not_a_violation(c_track, turbo):
