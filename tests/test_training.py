@@ -40,7 +40,8 @@ def test_short_training_learns_to_beat_a_slow_base_controller(tmp_path):
     assert 2.9 < s["train"]["minutes_driven"] < 3.3
     assert s["baseline"]["complete"]
     trained = mean_flying_lap(tmp_path / "deploy" / "laps.csv")
-    assert trained < 0.85 * s["baseline"]["t_mean"], (trained, s["baseline"])
+    laps = (tmp_path / "deploy" / "laps.csv").read_text()
+    assert trained < 0.85 * s["baseline"]["t_mean"], (trained, s["baseline"], laps)
     for png in ("lap_time_vs_wall_time.png", "deploy/trajectory.png", "deploy/time_delta.png", "deploy/lap_times.png"):
         assert (tmp_path / png).is_file()
     # the same deployment with the untrained policy (its initial weights) is clearly slower
