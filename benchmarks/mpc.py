@@ -41,7 +41,7 @@ def main() -> None:
     from controllers.mpc import build_mpc
     from envs.sim import SimCar, SimEffects, VehicleParams, load_tires
     from envs.tracks import load_track
-    from pipeline.driving import drive
+    from pipeline.runs.protocol import drive
 
     tires = load_tires(args.tires)
     track = load_track(args.track, tires=tires)

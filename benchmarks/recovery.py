@@ -22,7 +22,7 @@ import numpy as np
 def run(overrides: list[str], seed: int, steps: int) -> dict:
     from hydra import compose, initialize_config_dir
 
-    from pipeline.factory import CONF_DIR, make_rl_env
+    from rl_env.factory import CONF_DIR, make_rl_env
 
     with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
         cfg = compose("train", overrides=overrides)

@@ -49,8 +49,10 @@ def bench_loss_options(modes=None, n: int = 100, rounds: int = 3, batch: int = 2
     Correctness: on one fixed batch and seed, the mode's loss values vs plain SACLoss.forward
     (max relative difference over loss_actor / loss_qvalue / loss_alpha / entropy).
     """
-    from losses.nstep_sac import (MODES, NStepSACLoss, SACUpdater, batch_tensors,
-                                  make_actor_critic, random_batch)
+    from losses.networks import make_actor_critic
+    from losses.sac import FastSACLoss, batch_tensors
+    from losses.updater import MODES, SACUpdater
+    from tests.batches import random_batch
 
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)  # as in the trainer
@@ -61,7 +63,7 @@ def bench_loss_options(modes=None, n: int = 100, rounds: int = 3, batch: int = 2
     for mode in modes:
         torch.manual_seed(seed)
         actor, qnet = make_actor_critic(obs_dim, act_dim)
-        loss = NStepSACLoss(actor, qnet, gamma=0.96, alpha_init=0.7)
+        loss = FastSACLoss(actor, qnet, gamma=0.96, alpha_init=0.7)
         # correctness on the initial parameters
         torch.manual_seed(seed + 1)
         ref = loss(td.clone())
@@ -168,7 +170,7 @@ def main(argv=None) -> None:
         from hydra import compose, initialize_config_dir
         from omegaconf import OmegaConf
 
-        from pipeline.factory import CONF_DIR
+        from rl_env.factory import CONF_DIR
 
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
             env_kwargs["cfg"] = OmegaConf.to_container(compose("train"), resolve=True)

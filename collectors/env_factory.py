@@ -13,8 +13,8 @@ from typing import Any, Mapping
 import torch
 from torchrl.envs import GymWrapper
 
-from envs.rl_env import Curricula
-from pipeline.factory import make_rl_env
+from rl_env.env import Curricula
+from rl_env.factory import make_rl_env
 
 log = logging.getLogger("collectors.env_factory")
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs.transforms import Compose, Transform
+from torchrl.envs.transforms import Transform
 
 
 class HDRA(Transform):
@@ -67,19 +67,3 @@ class HDRA(Transform):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         return tensordict  # nothing to do when sampling
-
-
-class WriteChain(Compose):
-    """Write-side transforms applied in the order given, stopping as soon as one holds everything back.
-
-    TorchRL's ``Compose`` applies inverse transforms in reverse order and hands a ``None`` (all
-    frames held back) on to the next transform, which then fails; ``ReplayBuffer.extend`` accepts
-    ``None`` but not an empty batch.
-    """
-
-    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase | None:
-        for t in self.transforms:
-            tensordict = t._inv_call(tensordict)
-            if tensordict is None or tensordict.numel() == 0:
-                return None
-        return tensordict

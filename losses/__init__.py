@@ -1,6 +1,16 @@
-"""SAC losses: an n-step aware SACLoss with a fast tensor path (see losses/nstep_sac.py)."""
-from losses.nstep_sac import (MODES, NStepSACLoss, SACUpdater, batch_tensors,
-                              check_gamma_consistency, make_actor, make_actor_critic, make_qnet)
+"""SAC: the networks (``networks.py``), the loss (``sac.py``: TorchRL's ``SACLoss`` and its fused
+copy), one update (``updater.py``), and :func:`make_sac`, which builds all three from ``sac:``."""
+from __future__ import annotations
 
-__all__ = ["MODES", "NStepSACLoss", "SACUpdater", "batch_tensors", "check_gamma_consistency",
-           "make_actor", "make_actor_critic", "make_qnet"]
+from losses.config import SACConfig
+from losses.networks import make_actor_critic
+from losses.sac import FastSACLoss
+from losses.updater import SACUpdater
+
+
+def make_sac(cfg: SACConfig, obs_dim: int, act_dim: int = 2):
+    """(actor, loss, updater) of ``cfg``: the networks, the loss over them and its optimizer."""
+    actor, qnet = make_actor_critic(obs_dim, act_dim, tuple(cfg.hidden), cfg.activation)
+    loss = FastSACLoss(actor, qnet, gamma=cfg.gamma, alpha_init=cfg.alpha_init, target_entropy=cfg.target_entropy,
+                       activation=cfg.activation)
+    return actor, loss, SACUpdater(loss, lr=cfg.lr, tau=cfg.tau, mode=cfg.update)

@@ -16,8 +16,9 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 
-from pipeline.evaluate import evaluate_config, format_table
-from pipeline.factory import CONF_DIR
+from pipeline.evaluate import evaluate_config
+from pipeline.reporting.tables import format_table
+from rl_env.factory import CONF_DIR
 
 CONDITIONS = (("c_track", "turbo"), ("c_track", "tpu"), ("y_track", "turbo"))
 

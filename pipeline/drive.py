@@ -11,16 +11,14 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from pipeline.driving import drive
-from pipeline.factory import make_car, make_controller, make_tires, make_track, make_vehicle
+from pipeline.runs.protocol import drive
+from rl_env.factory import make_world
 
 
 @hydra.main(config_path="../conf", config_name="drive", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    tires = make_tires(cfg.tires)
-    track = make_track(cfg.track, tires)
-    car = make_car(cfg.env, track, tires, seed=cfg.seed)
-    controller = make_controller(cfg.controller, track, make_vehicle(cfg.env), tires)
+    world = make_world(cfg, seed=cfg.seed)
+    tires, track, car, controller = world.tires, world.track, world.car, world.controller
     trace = drive(car, controller, track, until=lambda laps: len(laps) >= cfg.laps, max_time=cfg.max_time)
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     with open(run_dir / "laps.csv", "w", newline="") as f:

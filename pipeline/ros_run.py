@@ -27,10 +27,10 @@ from omegaconf import DictConfig, OmegaConf
 from envs.ros.config import RosConfig
 from envs.ros.runtime import RosUnavailable, exit_on_sigterm, require_ros
 from pipeline import train
-from pipeline.evaluate import format_table
-from pipeline.plots import LapProfile
-from pipeline.stages import policy_name
-from pipeline.training import deploy_trained
+from pipeline.reporting.tables import format_table
+from pipeline.runs.figures import LapProfile
+from pipeline.runs.config import policy_name
+from pipeline.runs.training import deploy_trained
 
 log = logging.getLogger("pipeline.ros_run")
 

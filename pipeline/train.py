@@ -26,11 +26,12 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from pipeline import stages
-from pipeline.evaluate import format_table
-from pipeline.plots import plot_training
-from pipeline.runs import SUMMARY, read_events, read_json, write_failure
-from pipeline.training import run
+from pipeline.runs import stages
+from pipeline.runs.config import baseline_config, group_config, on_track, policy_name
+from pipeline.reporting.tables import format_table
+from pipeline.runs.figures import plot_training
+from pipeline.runs.directory import SUMMARY, read_events, read_json, write_failure
+from pipeline.runs.training import run
 
 log = logging.getLogger("pipeline.train")
 
@@ -72,8 +73,8 @@ def print_result(summary: dict, cfg: DictConfig, run_dir: Path) -> None:
     first = next((b for b in summary.get("baselines", []) if b["dir"] == "baseline"), None)
     plot_training(run_dir, read_events(run_dir / "events.csv"),
                   f"{summary['mode']} {summary['controller']} on {summary['track']} ({summary['tires']})",
-                  first["t_min"] if first else None, stages.baseline_config(plain)["name"].upper())
-    rows = [(f"{stages.policy_name(plain)} ({d['label']}, {d['track']})", d) for d in summary["deployments"]]
+                  first["t_min"] if first else None, baseline_config(plain)["name"].upper())
+    rows = [(f"{policy_name(plain)} ({d['label']}, {d['track']})", d) for d in summary["deployments"]]
     rows += [(f"{b['controller'].upper()} ({b['track']})", b) for b in summary.get("baselines", [])]
     print(format_table(rows, f"{summary['tires']} tires: deployments after {summary['train']['minutes_driven']:.1f} "
                              "min of driving"))

@@ -19,8 +19,8 @@ import yaml
 from controllers import make_controller
 from envs.sim import SimCar, SimEffects, VehicleParams, load_tires
 from envs.tracks import load_track
-from pipeline.driving import drive
-from pipeline.factory import CONF_DIR
+from pipeline.runs.protocol import drive
+from rl_env.factory import CONF_DIR
 
 
 def _value(text: str):

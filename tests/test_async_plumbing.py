@@ -173,14 +173,15 @@ def _const_q(loss, q_online: float, q_target: float):
 
 def test_nstep_loss_target_hand_computed(tmp_path):
     from collectors.buffer import make_replay_buffer, make_write_transforms
-    from losses.nstep_sac import NStepSACLoss, batch_tensors, check_gamma_consistency, make_actor_critic
+    from losses.networks import make_actor_critic
+    from losses.sac import FastSACLoss, batch_tensors, check_gamma_consistency
 
     rb = make_replay_buffer(100, tmp_path / "buffer", make_write_transforms())
     _write_one_by_one(rb, _trajectory([1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11], terminal_at=(4,)))
     batch = rb[:6].clone()
     torch.manual_seed(0)
     actor, qnet = make_actor_critic()
-    loss = NStepSACLoss(actor, qnet, gamma=0.96)
+    loss = FastSACLoss(actor, qnet, gamma=0.96)
     check_gamma_consistency(loss, batch)
     # target Q = 10, online Q = 0, alpha ~ 0 (exp(-40)): y = R_n + 0.96^k * (1 - terminated) * 10
     _const_q(loss, 0.0, 10.0)
@@ -200,11 +201,13 @@ def test_nstep_loss_target_hand_computed(tmp_path):
 
 
 def test_fast_loss_matches_sacloss():
-    from losses.nstep_sac import NStepSACLoss, batch_tensors, make_actor_critic, random_batch
+    from losses.networks import make_actor_critic
+    from losses.sac import FastSACLoss, batch_tensors
+    from tests.batches import random_batch
 
     torch.manual_seed(0)
     actor, qnet = make_actor_critic()
-    loss = NStepSACLoss(actor, qnet, gamma=0.96, alpha_init=0.7)
+    loss = FastSACLoss(actor, qnet, gamma=0.96, alpha_init=0.7)
     td = random_batch(256)
     params = [p for p in loss.parameters() if p.requires_grad]
     torch.manual_seed(1)

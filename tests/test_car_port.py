@@ -72,7 +72,7 @@ def test_constant_speed_lap_on_the_simulated_car(c_track, turbo):
     """The real loop: PP at a constant 2 m/s; the lap takes the driven length / 2 m/s."""
     from controllers.pure_pursuit import PurePursuit
     from envs.tracks.track import Raceline
-    from pipeline.driving import drive
+    from pipeline.runs.protocol import drive
 
     rl = c_track.raceline
     slow = Raceline(rl.curve, rl.s, np.full_like(rl.vx, 2.0), np.zeros_like(rl.ax))

@@ -15,7 +15,7 @@ from envs.sim.lidar import Lidar, LidarConfig
 from envs.tracks import Track, load_track
 from envs.tracks.curve import ClosedCurve
 from envs.tracks.raceline import VelocityLimits, generate_raceline
-from pipeline.driving import drive
+from pipeline.runs.protocol import drive
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "controller" / "ftg.yaml"
 LIDAR = LidarConfig(noise_std=0.0)

@@ -7,7 +7,8 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.envs.transforms import MultiStepTransform
 
-from collectors.transforms import HDRA, WriteChain
+from collectors.buffer import WriteChain
+from collectors.transforms import HDRA
 
 P = 10.0
 

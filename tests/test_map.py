@@ -12,7 +12,7 @@ from controllers.map_lut import LUTS_DIR, LutFileError, SteeringLUT, generate_lu
 from envs.sim import SimCar, VehicleParams, load_tires
 from envs.sim import dynamics as dyn
 from envs.sim.vehicle import param_vector
-from pipeline.driving import drive
+from pipeline.runs.protocol import drive
 
 VEH = VehicleParams()
 CONF = Path(__file__).resolve().parents[1] / "conf" / "controller"

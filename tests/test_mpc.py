@@ -16,7 +16,7 @@ from controllers.mpc_model import RacelineReference, frenet_dynamics, rk4_step
 from envs.sim import SimCar, SimEffects, VehicleParams
 from envs.sim import dynamics as dyn
 from envs.sim.vehicle import P_AMAX, P_AMIN, param_vector
-from pipeline.driving import drive
+from pipeline.runs.protocol import drive
 
 VEH = VehicleParams()
 CONF = Path(__file__).resolve().parents[1] / "conf" / "controller" / "mpc.yaml"
@@ -150,7 +150,7 @@ def test_mpc_is_not_a_residual_base(monkeypatch):
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from pipeline.factory import CONF_DIR, make_rl_env
+    from rl_env.factory import CONF_DIR, make_rl_env
 
     monkeypatch.setitem(controllers.CONTROLLERS, "mpc", build_mpc)  # independent of the registration test
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from envs.laps import Lap
-from pipeline.evaluate import format_table
-from pipeline.metrics import deployment_metrics, protocol_done
+from pipeline.reporting.tables import format_table
+from pipeline.runs.protocol import deployment_metrics, protocol_done
 
 
 def laps_from(times, violations, standing_first=True):

@@ -9,7 +9,7 @@ from gymnasium.utils.env_checker import check_env
 
 from controllers import make_controller
 from controllers.base import Controller
-from envs.rl_env import Curricula, RacingEnv, RLConfig
+from rl_env.env import Curricula, RLConfig, RacingEnv
 from envs.car import Car
 from envs.sim import SimCar, SimEffects, VehicleParams
 from envs.sim import dynamics as dyn
@@ -152,7 +152,7 @@ def test_recovery_turns_a_spun_car_around(c_track, turbo, base):
 def composed_env(*overrides: str) -> RacingEnv:
     from hydra import compose, initialize_config_dir
 
-    from pipeline.factory import CONF_DIR, make_rl_env
+    from rl_env.factory import CONF_DIR, make_rl_env
 
     with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
         return make_rl_env(compose("train", overrides=list(overrides)))
@@ -244,7 +244,7 @@ def test_torchrl_env_specs():
     from torchrl.envs.utils import check_env_specs
 
     from collectors.env_factory import make_env
-    from pipeline.factory import CONF_DIR
+    from rl_env.factory import CONF_DIR
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = OmegaConf.to_container(compose("train"), resolve=True)

@@ -142,8 +142,8 @@ def test_deploy_drives_a_checkpoint_and_ends_with_a_stop(bridge, tmp_path):
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from losses.nstep_sac import make_actor_critic
-    from pipeline.factory import CONF_DIR
+    from losses.networks import make_actor_critic
+    from rl_env.factory import CONF_DIR
 
     _, recorder = bridge
     trained = tmp_path / "trained"

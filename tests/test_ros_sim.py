@@ -13,7 +13,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from benchmarks.ros_roundtrip import measure, start_sim_node, stop_sim_node
-from pipeline.factory import CONF_DIR, make_rl_env
+from rl_env.factory import CONF_DIR, make_rl_env
 from tests.rosutil import DriveRecorder, ros, wait_until  # noqa: F401  (the ros fixture)
 
 DOMAIN = 31

@@ -37,7 +37,7 @@ def test_bad_config_is_a_clear_error(bad, message):
 
 def test_env_ros_without_the_extra_says_how_to_install_it(monkeypatch, c_track, turbo):
     from envs.ros.runtime import RosUnavailable
-    from pipeline.factory import make_car
+    from envs.world import make_car
 
     monkeypatch.setitem(sys.modules, "ackermann_msgs", None)  # as if the package were not installed
     monkeypatch.setitem(sys.modules, "ackermann_msgs.msg", None)
@@ -46,7 +46,7 @@ def test_env_ros_without_the_extra_says_how_to_install_it(monkeypatch, c_track, 
 
 
 def test_unknown_env_is_a_clear_error(c_track, turbo):
-    from pipeline.factory import make_car
+    from envs.world import make_car
 
     with pytest.raises(ValueError, match="use env=sim or env=ros"):
         make_car({"name": "gazebo"}, c_track, turbo)
@@ -97,7 +97,7 @@ class Gate:
 
 def test_a_car_fault_truncates_the_episode_and_reset_waits_for_the_car(c_track, tmp_path):
     from controllers.pure_pursuit import PurePursuit
-    from envs.rl_env import EventLog, RacingEnv
+    from rl_env.env import EventLog, RacingEnv
 
     car = FaultyCar(c_track, lidar=None)
     pp = PurePursuit(c_track.raceline)

@@ -9,8 +9,8 @@ import sys
 import torch
 from omegaconf import OmegaConf
 
-from losses.nstep_sac import make_actor_critic
-from pipeline.training import deploy_trained
+from losses.networks import make_actor_critic
+from pipeline.runs.training import deploy_trained
 
 
 def train(*overrides, timeout=600):

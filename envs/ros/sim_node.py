@@ -23,6 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 from envs.ros.config import RosConfig, qos_profile
 from envs.ros.runtime import NodeThread, exit_on_sigterm, require_ros
 from envs.sim.car import SimCar
+from envs.world import make_car, make_tires, make_track
 
 log = logging.getLogger("envs.ros.sim_node")
 
@@ -126,7 +127,6 @@ def write_stats(path: Path, stats: dict) -> None:
 
 @hydra.main(config_path="../../conf", config_name="sim_node", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    from pipeline.factory import make_car, make_tires, make_track
 
     c = OmegaConf.to_container(cfg, resolve=True)
     exit_on_sigterm()

@@ -1,10 +1,9 @@
 """One training run from its plain config: its steps (a battery of training, the deployment
 protocol for the trained policy and for a classical controller) and :func:`run`, which drives
-them after the plan of ``pipeline.stages`` and records each in the run's ``summary.json``.
+them after the plan of ``pipeline.runs.stages`` and records each in the run's ``summary.json``.
 ``pipeline.train`` is the Hydra entry point around it."""
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import time
@@ -14,32 +13,22 @@ from omegaconf import DictConfig, OmegaConf
 
 from collectors.buffer import make_write_transforms
 from collectors.transforms import HDRA
-from losses.nstep_sac import make_actor_critic
-from pipeline import stages
-from pipeline.deploy import deploy_policy, deterministic_policy
-from pipeline.evaluate import run_protocol, write_run
-from pipeline.factory import make_car, make_controller, make_rl_config, make_rl_env, make_tires, make_track, make_vehicle
+from losses.networks import make_actor_critic
+from pipeline.runs import stages
+from pipeline.runs.config import baseline_config, group_config, on_track, policy_name
+from pipeline.runs.protocol import deploy_policy, deterministic_policy, run_protocol, write_run
+from rl_env.factory import make_rl_env, make_world, rl_config
 from pipeline.learner import LearnerConfig, load_checkpoint, run_async, run_sync
-from pipeline.monitoring import TrainingMonitor
-from pipeline.plots import LapProfile
-from pipeline.runs import FAILURE, SUMMARY, read_json, write_json
+from pipeline.runs.monitor import TrainingMonitor
+from pipeline.runs.figures import LapProfile
+from pipeline.runs.directory import FAILURE, SUMMARY, read_json, write_json
 
 log = logging.getLogger("pipeline.train")  # the run's log lines keep the entry point's name
 
 
 def learner_config(cfg: dict) -> LearnerConfig:
-    """The learning side of the config as the learner's dataclass."""
-    sac, algo = cfg["sac"], cfg["algo"]
-    rl = make_rl_config(cfg["rl"])
-    obs_dim = dataclasses.replace(rl, mode="e2e").obs_size if cfg["controller"]["name"] == "none" else rl.obs_size
-    return LearnerConfig(
-        obs_dim=obs_dim, hidden=tuple(sac["hidden"]), gamma=sac["gamma"], n_steps=algo["n_step"], lr=sac["lr"],
-        tau=sac["tau"], alpha_init=sac["alpha_init"], batch_size=sac["batch_size"], buffer_size=sac["buffer_size"],
-        warmup_frames=sac["warmup_frames"], realtime=cfg["realtime"], utd=algo["utd"],
-        actor_max_lead=algo["max_lead_steps"], sync_every_env_steps=algo["sync_every_steps"],
-        sync_period_s=algo["sync_period_s"], seed=cfg["seed"],
-        checkpoint_every_s=60.0 * cfg["checkpoint_every_min"] / (1.0 if cfg["realtime"] else 10.0),
-    )
+    """The learning side of a plain train config, with the observation size of its environment."""
+    return LearnerConfig.from_run_config(cfg, obs_dim=rl_config(cfg).obs_size)
 
 
 def driven_s(run_dir: Path) -> float:
@@ -83,45 +72,42 @@ def train_battery(cfg: dict, run_dir: Path, resume: bool) -> dict:
 
 def deploy_controller(cfg: dict, ctrl_cfg: dict, out: Path) -> dict:
     """A classical controller through the protocol on the config's track, on a fresh car."""
-    tires = make_tires(cfg["tires"])
-    track = make_track(cfg["track"], tires)
-    car = make_car(cfg["env"], track, tires, seed=cfg["seed"] + 1000)
-    controller = make_controller(ctrl_cfg, track, make_vehicle(cfg["env"]), tires)
+    world = make_world(cfg, seed=cfg["seed"] + 1000, controller=ctrl_cfg)
     d = cfg["deploy_cfg"]
-    trace, metrics = run_protocol(car, controller, track, d["clean_laps"], d["max_laps"], d["max_time"])
-    return write_run(out, trace, metrics, track, ctrl_cfg["name"].upper(),
-                     extra={"controller": ctrl_cfg["name"], "track": track.name})
+    trace, metrics = run_protocol(world.car, world.controller, world.track, d["clean_laps"], d["max_laps"], d["max_time"])
+    return write_run(out, trace, metrics, world.track, ctrl_cfg["name"].upper(),
+                     extra={"controller": ctrl_cfg["name"], "track": world.track.name})
 
 
 def deploy_trained(cfg: dict, run_dir: Path, checkpoint: Path, reference: LapProfile | None,
                    out: Path | None = None) -> dict:
     """The trained policy through the protocol on the config's track: deterministic actions at
     15 Hz, fresh car; written to ``out`` (default ``run_dir/deploy``)."""
-    from envs.rl_env import Curricula
+    from rl_env.env import Curricula
 
     d = cfg["deploy_cfg"]
     deploy_cfg = {**cfg, "rl": {**cfg["rl"], "rl_rate_hz": d["rl_rate_hz"]}}
     curricula = run_dir / "curricula.json"
     env = make_rl_env(deploy_cfg, seed=cfg["seed"] + 2000,
                       curricula=Curricula.load(curricula) if curricula.is_file() else None)
-    actor, _ = make_actor_critic(env.observation_space.shape[0], 2, tuple(cfg["sac"]["hidden"]))
+    actor, _ = make_actor_critic(env.observation_space.shape[0], 2, tuple(cfg["sac"]["hidden"]), cfg["sac"]["activation"])
     load_checkpoint(checkpoint, actor=actor)
     trace, metrics = deploy_policy(env, deterministic_policy(actor), d["clean_laps"], d["max_laps"], d["max_time"])
-    return write_run(out or run_dir / "deploy", trace, metrics, env.track, stages.policy_name(cfg), reference)
+    return write_run(out or run_dir / "deploy", trace, metrics, env.track, policy_name(cfg), reference)
 
 
 def baseline_runs(cfg: dict, run_dir: Path, track: str, summary: dict) -> dict:
     """The base controller and the reference controllers on ``track`` (each deployed once per run):
     ``baseline/`` for the base on the run's own track, ``baseline_<controller>_<track>/`` otherwise."""
-    base = stages.baseline_config(cfg)
+    base = baseline_config(cfg)
     done = {(b["controller"], b["track"]): b for b in summary.setdefault("baselines", [])}
     out = {}
-    for ctrl in [base, *(stages.group_config("controller", name) for name in cfg["references"])]:
+    for ctrl in [base, *(group_config("controller", name) for name in cfg["references"])]:
         name = ctrl["name"]
         sub = "baseline" if ctrl is base and track == cfg["track"]["name"] else f"baseline_{name}_{track}"
         if (name, track) not in done:
             saved = read_json(run_dir / sub / SUMMARY)  # deployed by an earlier call of this run
-            done[(name, track)] = {**(saved or deploy_controller(stages.on_track(cfg, track), ctrl, run_dir / sub)),
+            done[(name, track)] = {**(saved or deploy_controller(on_track(cfg, track), ctrl, run_dir / sub)),
                                    "controller": name, "track": track, "dir": sub}
             summary["baselines"].append(done[(name, track)])
         out[name] = done[(name, track)]
@@ -135,7 +121,7 @@ BATTERY_KEYS = ("driven_before_s", "driven_after_s", "wall_start", "wall_end", "
 def drive_battery(cfg: dict, run_dir: Path, stage: stages.Battery, summary: dict) -> None:
     """Train one battery and record it, with the run's training totals so far."""
     log.info("battery %d on %s", stage.number, stage.track)
-    train = train_battery(stages.on_track(cfg, stage.track), run_dir, resume=stage.number > 1)
+    train = train_battery(on_track(cfg, stage.track), run_dir, resume=stage.number > 1)
     summary["batteries"].append({"number": stage.number, "track": stage.track, **{k: train.get(k) for k in BATTERY_KEYS}})
     summary["train"] = {"minutes_driven": train["driven_after_s"] / 60.0, "env_steps": train["env_steps"],
                         "updates": train["updates"], "wall_s": summary.get("train", {}).get("wall_s", 0.0),
@@ -146,12 +132,12 @@ def drive_battery(cfg: dict, run_dir: Path, stage: stages.Battery, summary: dict
 def deploy_stage(cfg: dict, run_dir: Path, stage: stages.Deployment, summary: dict) -> None:
     """Deploy the policy (and, once per track, the baselines) and record it; T is the training on that track."""
     log.info("deployment %s on %s", stage.label, stage.track)
-    base = stages.baseline_config(cfg)["name"]
+    base = baseline_config(cfg)["name"]
     bases = baseline_runs(cfg, run_dir, stage.track, summary) if cfg["baseline"] else {}
     best = run_dir / bases[base]["dir"] / "best_lap.npz" if bases else None
     reference = LapProfile.load(best) if best is not None and best.is_file() else None
     driven = sum(b["driven_after_s"] - b["driven_before_s"] for b in summary["batteries"] if b["track"] == stage.track)
-    metrics = deploy_trained(stages.on_track(cfg, stage.track), run_dir, run_dir / "learner" / "checkpoint.pt",
+    metrics = deploy_trained(on_track(cfg, stage.track), run_dir, run_dir / "learner" / "checkpoint.pt",
                              reference, run_dir / stage.dir)
     summary["deployments"].append({"label": stage.label, "track": stage.track, "dir": stage.dir, **metrics,
                                    "T_min": driven / 60.0})
@@ -170,16 +156,16 @@ def run(cfg: DictConfig, run_dir: Path, summary: dict) -> dict:
         history = (plain["track"]["name"],)
     summary.update({"controller": plain["controller"]["name"], "track": plain["track"]["name"],
                     "tires": plain["tires"]["name"], "seed": plain["seed"],
-                    "mode": "e2e" if plain["controller"]["name"] == "none" else plain["rl"]["mode"],
+                    "mode": rl_config(plain).mode,
                     "status": "running", "started": summary.get("started", t0)})
     summary.setdefault("batteries", [])
     summary.setdefault("deployments", [])
     (run_dir / FAILURE).unlink(missing_ok=True)  # a resumed run's earlier failure is history now
     if plain["transfer_track"] is not None:
-        stages.group_config("track", plain["transfer_track"])  # an unknown track fails now, not after a battery
+        group_config("track", plain["transfer_track"])  # an unknown track fails now, not after a battery
     if plain["baseline"]:
         bases = baseline_runs(plain, run_dir, plain["track"]["name"], summary)
-        summary["baseline"] = bases[stages.baseline_config(plain)["name"]]
+        summary["baseline"] = bases[baseline_config(plain)["name"]]
     write_json(run_dir / SUMMARY, summary)
     for stage in stages.plan(plain["track"]["name"], plain["batteries"], plain["transfer_track"], plain["deploy"],
                              history):

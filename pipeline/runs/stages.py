@@ -11,11 +11,6 @@ paper's generalisation study. A plan is a plain list, so the main job and its te
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
-
-from omegaconf import OmegaConf
-
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 
 
 @dataclass(frozen=True)
@@ -76,29 +71,3 @@ def plan(track: str, batteries: int, transfer_track: str | None = None, deploy: 
         last = max(i for i, s in enumerate(stages) if isinstance(s, Deployment))
         stages[last] = Deployment(stages[last].label, stages[last].track, "deploy")
     return stages
-
-
-def group_config(group: str, name: str) -> dict:
-    """A built-in option of a config group (``conf/<group>/<name>.yaml``) as a plain dict."""
-    path = CONF_DIR / group / f"{name}.yaml"
-    if not path.is_file():
-        options = sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
-        raise ValueError(f"{group}={name!r} is not a built-in option; choose one of {options}")
-    return OmegaConf.to_container(OmegaConf.load(path), resolve=True)  # type: ignore[return-value]
-
-
-def on_track(cfg: dict, track: str) -> dict:
-    """The plain train config with its track replaced by the built-in ``track`` (unchanged if it is already there)."""
-    if cfg["track"]["name"] == track:
-        return cfg
-    return {**cfg, "track": group_config("track", track)}
-
-
-def baseline_config(cfg: dict) -> dict:
-    """The base controller to compare with: the residual base, or MAP for end-to-end runs."""
-    return group_config("controller", "map") if cfg["controller"]["name"] == "none" else cfg["controller"]
-
-
-def policy_name(cfg: dict) -> str:
-    """The trained policy's name in tables: RL-<base> or E2E."""
-    return "E2E" if cfg["controller"]["name"] == "none" else f"RL-{cfg['controller']['name'].upper()}"

@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pipeline.plots import save_figure  # noqa: E402
+from pipeline.runs.figures import save_figure  # noqa: E402
 
 Curve = list[tuple[float, float]]  # (minutes of driving, clean lap time)
 

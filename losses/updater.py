@@ -1,0 +1,90 @@
+"""One SAC update: loss, one backward, optimizer step(s), soft update of the target critics.
+
+Two modes, ``sac.update`` in ``conf/train.yaml``:
+
+* ``fast_bf16`` (the default): :meth:`FastSACLoss.fast_loss` with its hidden-layer matmuls in bf16
+  (fp32 master weights and optimizer), one fused Adam over every trainable tensor, a foreach lerp
+  for the soft update;
+* ``torchrl``: ``SACLoss.forward`` itself, one Adam per network, TorchRL's ``SoftUpdate``.
+
+Both optimise the same loss (tests/test_async_plumbing.py); the speed options that were measured
+and not kept are in ``benchmarks/loss_options.py``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict
+from torchrl.objectives import SoftUpdate
+
+from losses.sac import FastSACLoss, batch_tensors
+
+MODES = ("fast_bf16", "torchrl")
+
+
+@dataclass
+class UpdateMetrics:
+    loss_actor: float
+    loss_qvalue: float
+    loss_alpha: float
+    alpha: float
+    entropy: float
+
+
+class SACUpdater:
+    """One SAC update per :meth:`step`."""
+
+    def __init__(self, loss: FastSACLoss, *, lr: float, tau: float, mode: str = "fast_bf16"):
+        if mode not in MODES:
+            raise ValueError(f"sac.update={mode!r}: use one of {', '.join(MODES)}")
+        self.loss, self.mode, self.tau = loss, mode, tau
+        self.target_updater = SoftUpdate(loss, tau=tau)
+        actor_p = list(loss.actor_network_params.values(True, True))
+        critic_p = list(loss.qvalue_network_params.values(True, True))
+        alpha_p = [loss.log_alpha]
+        if mode == "torchrl":
+            self.optimizers = [torch.optim.Adam(actor_p, lr=lr), torch.optim.Adam(critic_p, lr=lr),
+                               torch.optim.Adam(alpha_p, lr=lr)]
+        else:
+            # one Adam over every trainable tensor; fused=True is the single-kernel CPU path
+            self.optimizers = [torch.optim.Adam(actor_p + critic_p + alpha_p, lr=lr, fused=True)]
+        keys = list(loss.qvalue_network_params.keys(True, True))
+        self._src = [loss.qvalue_network_params.get(k) for k in keys]
+        self._tgt = [loss.target_qvalue_network_params.get(k) for k in keys]
+
+    def step(self, batch) -> tuple[torch.Tensor, ...] | TensorDict:
+        """``batch``: a TensorDict (``torchrl``) or the tuple of :func:`~losses.sac.batch_tensors` (``fast_bf16``)."""
+        for opt in self.optimizers:
+            opt.zero_grad(set_to_none=True)
+        if self.mode == "torchrl":
+            out = self.loss(batch)
+            total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
+        else:
+            if isinstance(batch, TensorDict):
+                batch = batch_tensors(batch)
+            out = self.loss.fast_loss(*batch, compute_dtype=torch.bfloat16)
+            total = out[0]
+        total.backward()
+        for opt in self.optimizers:
+            opt.step()
+        with torch.no_grad():
+            if self.mode == "torchrl":
+                self.target_updater.step()
+            else:
+                torch._foreach_lerp_(self._tgt, self._src, self.tau)
+        return out
+
+    @staticmethod
+    def metrics(out) -> UpdateMetrics:
+        if isinstance(out, TensorDict):
+            return UpdateMetrics(*(float(out[k]) for k in
+                                   ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")))
+        return UpdateMetrics(*(float(x) for x in out[1:]))
+
+    def state_dict(self):
+        return {"optimizers": [o.state_dict() for o in self.optimizers], "mode": self.mode}
+
+    def load_state_dict(self, sd):
+        for o, s in zip(self.optimizers, sd["optimizers"]):
+            o.load_state_dict(s)

@@ -1,0 +1,211 @@
+"""A sweep's report (``python -m pipeline.report``): the paper's tables as Markdown and its figures as PNG,
+from the run directories under a sweep directory; several sweeps combined into one file."""
+from __future__ import annotations
+
+import os
+import re
+import time
+from collections import defaultdict
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from pipeline.reporting import aggregate
+from pipeline.reporting.aggregate import Deployment
+from pipeline.reporting.tables import fmt, format_table
+from pipeline.reporting.figures import plot_histograms, plot_training_band, plot_training_curves
+from pipeline.runs.directory import Run, find_runs
+from pipeline.runs.config import baseline_config
+
+
+def sweep_command(root: Path) -> str | None:
+    """The command that made the sweep, from Hydra's ``multirun.yaml``."""
+    f = root / "multirun.yaml"
+    if not f.is_file():
+        return None
+    task = OmegaConf.load(f).hydra.overrides.task
+    return " ".join(["python -m pipeline.train -m", *task])
+
+
+def runs_table(root: Path, runs: list[Run], labels: dict[Path, str]) -> str:
+    lines = ["| run | status | arm | track | tires | seed | T [min] | wall [min] | note |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in runs:
+        c, s = r.config, r.summary
+        t = s.get("train", {})
+        if r.failure:
+            note = f"{r.failure['error']}: {r.failure['message'].splitlines()[0][:160] if r.failure['message'] else ''}"
+        else:
+            capped = [d["label"] for d in s.get("deployments", []) if d.get("verdict") == "capped"]
+            note = "; ".join((["trainer died"] if t.get("trainer_died") else []) +
+                             ([f"capped: {', '.join(capped)}"] if capped else []))
+        lines.append(f"| {r.path.relative_to(root) if r.path != root else '.'} | {r.status} | {labels.get(r.path, '—')} | "
+                     f"{c.get('track', {}).get('name', '—')} | {c.get('tires', {}).get('name', '—')} | {c.get('seed', '—')} | "
+                     f"{fmt(t.get('minutes_driven'), 1)} | {fmt(t['wall_s'] / 60 if 'wall_s' in t else None, 1)} | "
+                     f"{note.replace('|', '/')} |")
+    return "\n".join(lines)
+
+
+def sweep_wall_min(runs: list[Run]) -> float | None:
+    """Minutes from the first run's start to the last run's end."""
+    starts = [r.summary["started"] for r in runs if "started" in r.summary]
+    ends = [r.summary.get("finished", r.summary["started"] + r.summary.get("train", {}).get("wall_s", 0.0))
+            for r in runs if "started" in r.summary]
+    return (max(ends) - min(starts)) / 60.0 if starts else None
+
+
+def _policy_names(deps: list[Deployment]) -> dict[tuple[str, str], str]:
+    """Row names: the arm, with the deployment's label where an arm was deployed at several stages."""
+    labels = defaultdict(set)
+    for d in deps:
+        labels[d.arm].add(d.label)
+    return {(d.arm, d.label): d.arm if len(labels[d.arm]) == 1 else f"{d.arm} ({d.label})" for d in deps}
+
+
+def _condition(track: str, tires: str) -> str:
+    return f"{track}_{tires}"
+
+
+def deployment_section(deps: list[Deployment], base_of: dict[str, str], out: Path) -> list[str]:
+    """Per condition: the table (baselines pooled, policies per seed and combined) and the histograms."""
+    text = ["## Deployments", "",
+            "The protocol: 20 violation-free flying laps (or the cap); n_bound = boundary violations until then. Combined "
+            "rows pool the laps of all seeds (t_min, t_max, t_μ, σ over them), sum n_bound and n_laps and average T "
+            "(minutes of training on the deployed track). Baselines are pooled over the runs that deployed them.", ""]
+    policies = [d for d in deps if d.label != "baseline"]
+    names = _policy_names(policies)
+    for track, tires in sorted({(d.track, d.tires) for d in deps}):
+        here = [d for d in deps if (d.track, d.tires) == (track, tires)]
+        rows, panels, pooled = [], [], {}
+        for ctrl in dict.fromkeys(d.arm for d in here if d.label == "baseline"):
+            group = [d for d in here if d.label == "baseline" and d.arm == ctrl]
+            pooled[ctrl] = [t for d in group for t in d.laps]
+            rows.append((f"{ctrl} baseline", {**aggregate.combined(group), "T_min": None}))
+        for key in dict.fromkeys((d.arm, d.label) for d in here if d.label != "baseline"):
+            group = sorted((d for d in here if (d.arm, d.label) == key), key=lambda d: d.seed)
+            name = names[key]
+            if len(group) == 1:
+                rows.append((name, group[0].metrics))
+            else:
+                rows += [(f"{name}, seed {d.seed}", d.metrics) for d in group]
+                rows.append((f"{name}, combined", aggregate.combined(group)))
+            base = base_of.get(key[0], "").upper()
+            panels.append((name, {d.seed: d.laps for d in group}, (base, pooled[base]) if base in pooled else None))
+        text += [format_table(rows, f"### {track}, {tires} tires"), ""]
+        if panels:
+            png = plot_histograms(out / f"histograms_{_condition(track, tires)}.png", panels,
+                                  f"deployment lap times, {track}, {tires} tires")
+            text += [f"![lap-time histograms, {track}, {tires}]({png.name})", ""]
+    return text
+
+
+def window_table(heading: str, arms: dict[str, list[dict]]) -> list[str]:
+    """The last-minutes table of one condition: a row per arm from its seeds' windows."""
+    lines = [heading,
+             "| Run | t_min [s] | t_max [s] | t_μ [s] | σ [s] | n_laps,μ | n_bound,μ | seeds | seed range [s] "
+             "| first clean [min] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for arm, ws in sorted(arms.items()):
+        m = aggregate.window_row(ws)
+        first = f"{m['first_clean_mean']:.1f} ({m['first_clean_n']})" if m["first_clean_n"] else "—"
+        seeds = f"{len(ws)}" if m["seeds_with_laps"] == len(ws) else f"{len(ws)} ({m['seeds_with_laps']} with clean laps)"
+        lines.append(f"| {arm} | {fmt(m['t_min'])} | {fmt(m['t_max'])} | {fmt(m['t_mean'])} | {fmt(m['sigma'], 3)} | "
+                     f"{m['n_laps_mean']:.1f} | {m['n_bound_mean']:.1f} | {seeds} | {fmt(m['seed_range'])} | {first} |")
+    return lines
+
+
+def training_section(runs: list[Run], labels: dict[Path, str], deps: list[Deployment], base_of: dict[str, str],
+                     out: Path, window_min: float) -> list[str]:
+    """Per condition: training curves, the band over seeds, and the last-minutes table."""
+    text = ["## Training", "",
+            f"Last {window_min:g} minutes of each finished run's driving (the paper's ablation table): t_min, t_max, t_μ, σ over "
+            "the clean training laps of all seeds pooled; n_laps (laps completed) and n_bound (boundary violations) "
+            "averaged over the seeds (a seed without a clean lap in the window adds none to the lap times: the seeds column "
+            "says how many had one); seed range = max − min of the seeds' own t_μ in the window; first clean = minutes "
+            "of driving to a run's first clean lap, averaged over the seeds that drove one (their count in brackets). "
+            "Curves: clean training laps against driving time (the car's wall clock; the simulator runs faster than "
+            "real time).", ""]
+    curves: dict[tuple[str, str], dict[tuple[str, int, str], list]] = defaultdict(dict)
+    windows: dict[tuple[str, str], dict[str, list[dict]]] = defaultdict(lambda: defaultdict(list))
+    for r in runs:
+        if r.status != "done":
+            continue
+        tires = r.config["tires"]["name"]
+        for minutes, lap, track in aggregate.training_laps(r):
+            curves[(track, tires)].setdefault((labels[r.path], r.config["seed"], str(r.path)), []).append((minutes, lap))
+        windows[(aggregate.last_track(r), tires)][labels[r.path]].append(aggregate.training_window(r, window_min))
+    for cond in sorted(set(curves) | set(windows)):
+        track, tires = cond
+        if cond in windows:
+            text += ["\n".join(window_table(f"### {track}, {tires} tires: last {window_min:g} min of training",
+                                             windows[cond])), ""]
+        else:  # only the first track of transfer runs: its curves, no last minutes
+            text += [f"### {track}, {tires} tires: training before the transfer", ""]
+        best: dict[str, float] = {}
+        for d in deps:
+            if d.label == "baseline" and (d.track, d.tires) == cond and d.laps:
+                best[d.arm] = min(best.get(d.arm, min(d.laps)), min(d.laps))
+        if curves.get(cond):
+            png = plot_training_curves(out / f"training_{_condition(*cond)}.png", curves[cond], best,
+                                       {a: b.upper() for a, b in base_of.items()},
+                                       f"clean training laps, {track}, {tires} tires")
+            text += [f"![training, {track}, {tires}]({png.name})", ""]
+            by_arm = defaultdict(list)
+            for (arm, _, _), c in curves[cond].items():
+                by_arm[arm].append(c)
+            if any(len(c) > 1 for c in by_arm.values()):
+                png = plot_training_band(out / f"training_band_{_condition(*cond)}.png", dict(by_arm),
+                                         f"mean clean lap time over seeds (min-max shaded), {track}, {tires} tires")
+                text += [f"![training band, {track}, {tires}]({png.name})", ""]
+    return text
+
+
+def report(root: Path, out: Path, window_min: float = 3.0, title: str | None = None) -> str:
+    """Write ``out/report.md`` and its figures for the run directories under ``root``; returns the Markdown."""
+    root = Path(root)
+    runs = find_runs(root)
+    if not runs:
+        raise ValueError(f"{root}: no run directories (with config.yaml or failure.json) under it")
+    out.mkdir(parents=True, exist_ok=True)
+    labels = aggregate.arm_labels(runs)
+    base_of = {labels[r.path]: baseline_config(r.config)["name"] for r in runs if r.path in labels}
+    deps = aggregate.deployments(runs)
+    status = defaultdict(int)
+    for r in runs:
+        status[r.status] += 1
+    command, wall = sweep_command(root), sweep_wall_min(runs)
+    text = [f"# {title or 'Report: ' + str(root)}", "",
+            f"Generated by `python -m pipeline.report {root}` on {time.strftime('%Y-%m-%d')}; do not edit by hand.", ""]
+    if command:
+        text += [f"Sweep: `{command}`", ""]
+    text += [f"{len(runs)} run{'' if len(runs) == 1 else 's'}: " + ", ".join(f"{n} {s}" for s, n in sorted(status.items())) +
+             (f"; sweep wall time {wall:.0f} min (first start to last end)" if wall is not None else "") + ".", "",
+             "## Runs", "", runs_table(root, runs, labels), ""]
+    if deps:
+        text += deployment_section(deps, base_of, out)
+    text += training_section(runs, labels, deps, base_of, out, window_min)
+    md = "\n".join(text).rstrip() + "\n"
+    (out / "report.md").write_text(md)
+    return md
+
+
+def combine(parts: list[tuple[str, Path]], markdown: Path, title: str | None = None, command: str = "") -> str:
+    """Several sweeps' reports in one Markdown file: each one's headings a level down, its figure
+    links relative to ``markdown``; ``command`` is the report command that made it."""
+    text = [f"# {title or 'Results'}", ""]
+    if command:
+        text += [f"Generated by `{command}` on {time.strftime('%Y-%m-%d')}; do not edit by hand.", ""]
+    for md, figures in parts:
+        rel = os.path.relpath(figures, markdown.parent)
+        md = re.sub(r"^#", "##", md, flags=re.MULTILINE)
+        text.append(re.sub(r"!\[([^\]]*)\]\(([^)/]+\.png)\)", lambda m, rel=rel: f"![{m[1]}]({rel}/{m[2]})", md))
+    return "\n".join(text)
+
+
+def part(source: Path, out: Path, window_min: float) -> tuple[str, Path]:
+    """One section of a combined report: a sweep's report, generated into ``out/<parent>_<name>``, or a
+    report generated before (a directory with ``report.md`` and its figures, no runs: run directories
+    are large and stay local, their reports are committed), included as it was generated."""
+    if (source / "report.md").is_file() and not find_runs(source):
+        return (source / "report.md").read_text(), source
+    dest = out / f"{source.resolve().parent.name}_{source.resolve().name}"
+    return report(source, dest, window_min), dest

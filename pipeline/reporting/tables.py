@@ -1,0 +1,18 @@
+"""Numbers as the reports print them: one formatter, and the paper's deployment table."""
+from __future__ import annotations
+
+
+def fmt(value: float | None, digits: int = 2) -> str:
+    """A number with ``digits`` decimals, or an em dash where there is none."""
+    return "—" if value is None else f"{value:.{digits}f}"
+
+
+def format_table(rows: list[tuple[str, dict]], title: str = "") -> str:
+    """Markdown table in the paper's layout (t_min, t_max, t_mu, sigma, n_bound, T)."""
+    lines = [title] if title else []
+    lines += ["| Ctrl. | t_min [s] | t_max [s] | t_μ [s] | σ [s] | n_bound | n_laps | T [min] | verdict |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for name, m in rows:
+        lines.append(f"| {name} | {fmt(m['t_min'])} | {fmt(m['t_max'])} | {fmt(m['t_mean'])} | {fmt(m['sigma'], 3)} | "
+                     f"{m['n_bound']} | {m['n_laps']} | {fmt(m.get('T_min'), 1)} | {m.get('verdict', '')} |")
+    return "\n".join(lines)

@@ -1,0 +1,91 @@
+"""The world with its controllers and the RL environment, from a full train/evaluate config.
+
+    world = make_world(cfg, seed=0)          # tires, track, vehicle, car, base controller
+    env = make_rl_env(cfg, seed=0)           # the residual (or E2E) RacingEnv on top of it
+
+The single place that decides which controller drives (the base, or none: E2E) and which one
+recovers after a terminal.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping
+
+import controllers
+from controllers.base import Controller
+from envs.car import Car
+from envs.sim import TireParams, VehicleParams
+from envs.tracks import Track
+from envs.world import make_car, make_tires, make_track, make_vehicle, plain
+from rl_env.env import Curricula, EventLog, RacingEnv, RLConfig
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+E2E_CONTROLLER = "none"  # controller=none: no base controller, end-to-end learning
+
+
+def is_e2e(cfg: Mapping) -> bool:
+    """Whether a train config learns end to end (no base controller) rather than a residual."""
+    c = plain(cfg)
+    return c["controller"]["name"] == E2E_CONTROLLER or c.get("rl", {}).get("mode") == "e2e"
+
+
+def make_rl_config(cfg: Mapping) -> RLConfig:
+    """RLConfig from the ``rl`` config node (tuples arrive as lists from YAML)."""
+    c = {k: tuple(v) if isinstance(v, list) else v for k, v in plain(cfg).items()}
+    return RLConfig(**c)
+
+
+def rl_config(cfg: Mapping) -> RLConfig:
+    """The RL settings of a full train config, its mode decided by :func:`is_e2e`."""
+    c = plain(cfg)
+    return dataclasses.replace(make_rl_config(c["rl"]), mode="e2e" if is_e2e(c) else "residual")
+
+
+def make_controller(cfg: Mapping, track: Track, vehicle: VehicleParams, tires: TireParams) -> Controller:
+    return controllers.make_controller(plain(cfg), track, vehicle, tires.name)
+
+
+@dataclass
+class World:
+    """What a run drives in: the tires, the track (with its raceline), the vehicle, the car, and
+    the base controller of the config (None for E2E)."""
+
+    tires: TireParams
+    track: Track
+    vehicle: VehicleParams
+    car: Car
+    controller: Controller | None
+
+
+def make_world(cfg: Mapping, seed: int = 0, controller: Mapping | None = None) -> World:
+    """tires -> track -> car -> controller from a config with ``tires``, ``track``, ``env`` and
+    ``controller`` nodes (``controller`` replaces the config's own)."""
+    c = plain(cfg)
+    tires = make_tires(c["tires"])
+    track = make_track(c["track"], tires)
+    car = make_car(c["env"], track, tires, seed=seed, realtime=bool(c.get("realtime", False)))
+    vehicle = make_vehicle(c["env"])
+    ctrl = plain(controller) if controller is not None else c["controller"]
+    base = None if ctrl["name"] == E2E_CONTROLLER else make_controller(ctrl, track, vehicle, tires)
+    return World(tires, track, vehicle, car, base)
+
+
+def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=None, curricula: Curricula | None = None,
+                curricula_file: Path | None = None, budget_s: float | None = None) -> RacingEnv:
+    """The racing RL env of a full train/evaluate config: car, track, base and recovery controllers."""
+    c = plain(cfg)
+    rl = rl_config(c)
+    if c["controller"]["name"] == "mpc" and rl.mode == "residual":
+        raise ValueError("MPC is a reference controller, not a residual base (its constraints fight the residual); "
+                         "use controller=pp|map|ftg")
+    world = make_world(c, seed=seed)
+    base = world.controller
+    # The base drives back after a terminal (the paper's state machine) when it follows the raceline;
+    # FTG only reacts to the LiDAR: facing the wrong way it drives the track backwards, and off the
+    # track it follows the open space, so it would never realign. E2E has no base at all.
+    recovery = base if base is not None and base.uses_raceline else make_controller(c["recovery"], world.track,
+                                                                                   world.vehicle, world.tires)
+    return RacingEnv(world.car, world.track, base, recovery, rl, EventLog(events), gate, curricula, curricula_file,
+                     budget_s)
