@@ -5,6 +5,8 @@ the RL environment on top, the simulator's ROS node (``envs.ros.sim_node``) uses
 """
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import fields
 from typing import Any, Mapping
 
 from omegaconf import DictConfig, OmegaConf
@@ -19,6 +21,23 @@ def plain(cfg: Any) -> dict:
     if isinstance(cfg, DictConfig):
         return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
     return dict(cfg or {})
+
+
+class ConfigError(ValueError):
+    """A config node with missing or unknown keys."""
+
+
+def from_mapping(cls, node: Mapping[str, Any], where: str):
+    """``cls(**node)`` with a one-line error naming the missing or unknown keys of ``where``."""
+    names = {f.name for f in fields(cls)}
+    required = {f.name for f in fields(cls)
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING}
+    unknown, missing = set(node) - names, required - set(node)
+    if unknown or missing:
+        parts = ([f"unknown key(s) {', '.join(sorted(unknown))}"] if unknown else []) + (
+            [f"missing key(s) {', '.join(sorted(missing))}"] if missing else [])
+        raise ConfigError(f"{where}: {'; '.join(parts)}")
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in node.items()})
 
 
 def make_tires(cfg: Mapping) -> TireParams:

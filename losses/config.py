@@ -2,26 +2,10 @@
 come from the YAML (the one source of the defaults), checked here."""
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any, Mapping
 
-
-class ConfigError(ValueError):
-    """A config node with missing or unknown keys."""
-
-
-def from_mapping(cls, node: Mapping[str, Any], where: str):
-    """``cls(**node)`` with a one-line error naming the missing or unknown keys of ``where``."""
-    names = {f.name for f in fields(cls)}
-    required = {f.name for f in fields(cls)
-                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING}
-    unknown, missing = set(node) - names, required - set(node)
-    if unknown or missing:
-        parts = ([f"unknown key(s) {', '.join(sorted(unknown))}"] if unknown else []) + (
-            [f"missing key(s) {', '.join(sorted(missing))}"] if missing else [])
-        raise ConfigError(f"{where}: {'; '.join(parts)}")
-    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in node.items()})
+from envs.world import from_mapping
 
 
 @dataclass(frozen=True)

@@ -42,28 +42,29 @@ OBS_SCALES = {"v_x": 10.0, "v_y": 2.0, "yaw_rate": 5.0, "d": 1.0, "dpsi": math.p
 
 @dataclass(frozen=True)
 class RLConfig:
-    """Every number of the paper's method (its hyperparameter table) with the paper's default."""
+    """Every number of the paper's method (its hyperparameter table): the ``rl`` node of ``conf/train.yaml``,
+    which holds the values (``rl_env.factory.default_config()``); field names are its keys."""
 
-    mode: str = "residual"  # or "e2e"
-    rl_rate_hz: float = 10.0  # 10 Hz while training, 15 Hz while deploying
-    control_rate_hz: float = 40.0
-    steer_residual: float = 0.15
-    speed_residual: tuple[float, float] = (-0.5, 2.0)
-    e2e_steer: float = 0.42
-    e2e_speed_min: float = 0.5
-    e2e_alpha: tuple[float, float] = (1.0, 7.0)  # speed curriculum range
-    e2e_alpha_step: float = 0.5
-    e2e_clean_laps: int = 3  # consecutive clean laps per curriculum step
-    n_points: int = 20  # J
-    horizon: float = 6.0  # m
-    progress_gain: float = 10.0  # lambda
-    penalty: float = 10.0  # p
-    psi_filter: tuple[float, float] = (math.pi / 6, math.pi / 2)
-    psi_filter_step: float = 0.05  # epsilon
-    realign_heading: float = 0.2  # rad: the recovery hands back once |delta_psi| is below this ...
-    realign_offset: float = 0.4  # m: ... and the car is this close to the raceline, inside the track
-    recovery_speed_max: float = 3.0  # m/s: the recovery drives back at most this fast
-    max_recovery_time: float = 20.0  # s without realignment: a simulated car is put back on the line,
+    mode: str  # or "e2e"
+    rl_rate_hz: float  # 10 Hz while training, 15 Hz while deploying
+    control_rate_hz: float
+    steer_residual: float
+    speed_residual: tuple[float, float]
+    e2e_steer: float
+    e2e_speed_min: float
+    e2e_alpha: tuple[float, float]  # speed curriculum range
+    e2e_alpha_step: float
+    e2e_clean_laps: int  # consecutive clean laps per curriculum step
+    n_points: int  # J
+    horizon: float  # m
+    progress_gain: float  # lambda
+    penalty: float  # p
+    psi_filter: tuple[float, float]
+    psi_filter_step: float  # epsilon
+    realign_heading: float  # rad: the recovery hands back once |delta_psi| is below this ...
+    realign_offset: float  # m: ... and the car is this close to the raceline, inside the track
+    recovery_speed_max: float  # m/s: the recovery drives back at most this fast
+    max_recovery_time: float  # s without realignment: a simulated car is put back on the line,
     #                                  a real one is stopped with an error (a person has to help)
 
     def __post_init__(self):
@@ -134,7 +135,7 @@ class RacingEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, car: Car, track: Track, base: Controller | None, recovery: Controller, cfg: RLConfig = RLConfig(),
+    def __init__(self, car: Car, track: Track, base: Controller | None, recovery: Controller, cfg: RLConfig,
                  events: EventLog | None = None, gate: StepGate | None = None, curricula: Curricula | None = None,
                  curricula_file: Path | None = None, budget_s: float | None = None):
         if cfg.mode == "residual" and base is None:

@@ -11,14 +11,14 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import controllers
 from controllers.base import Controller
 from envs.car import Car
 from envs.sim import TireParams, VehicleParams
 from envs.tracks import Track
-from envs.world import make_car, make_tires, make_track, make_vehicle, plain
+from envs.world import from_mapping, make_car, make_tires, make_track, make_vehicle, plain
 from rl_env.env import Curricula, EventLog, RacingEnv, RLConfig
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
@@ -31,10 +31,22 @@ def is_e2e(cfg: Mapping) -> bool:
     return c["controller"]["name"] == E2E_CONTROLLER or c.get("rl", {}).get("mode") == "e2e"
 
 
+def default_config(overrides: Sequence[str] = (), name: str = "train") -> dict:
+    """A config of ``conf/`` composed with Hydra (``conf/<name>.yaml`` and Hydra-style ``overrides``,
+    e.g. ``["controller=pp", "rl.penalty=5"]``), resolved to a plain dict: what a command line gets.
+    Works inside and outside a running Hydra app."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    if GlobalHydra.instance().is_initialized():  # inside a Hydra app or another compose
+        return plain(compose(name, overrides=list(overrides)))
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return plain(compose(name, overrides=list(overrides)))
+
+
 def make_rl_config(cfg: Mapping) -> RLConfig:
-    """RLConfig from the ``rl`` config node (tuples arrive as lists from YAML)."""
-    c = {k: tuple(v) if isinstance(v, list) else v for k, v in plain(cfg).items()}
-    return RLConfig(**c)
+    """RLConfig from the ``rl`` config node, its keys checked."""
+    return from_mapping(RLConfig, plain(cfg), "rl")
 
 
 def rl_config(cfg: Mapping) -> RLConfig:

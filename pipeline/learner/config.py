@@ -7,7 +7,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from losses.config import SACConfig, from_mapping
+from envs.world import from_mapping
+from losses.config import SACConfig
 
 
 @dataclass(frozen=True)
