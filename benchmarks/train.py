@@ -4,7 +4,13 @@
     python -m benchmarks.train --json --env tests.test_async_plumbing:make_toy_env
     python -m benchmarks.train --json --mode sync           # the one-process ablation
     python -m benchmarks.train --json --realtime            # no back-pressure
+    python -m benchmarks.train --json sac.update=torchrl    # Hydra overrides of conf/train.yaml
     python -m benchmarks.train --loss-options [--json]      # SAC update speed options side by side
+
+The learner's config is conf/train.yaml's (``rl_env.factory.default_config`` with the overrides on the
+command line; ``--loss-mode`` is ``sac.update``, ``--warmup`` ``sac.warmup_frames``, ``--realtime``
+``realtime=true``); the racing env gets the same config. ``--loss-options`` measures the production
+update modes (``losses/updater.py``) beside the benchmark-only options of ``benchmarks/loss_options.py``.
 
 ``--env`` is a dotted path ``module:function``; the function is called in the acting process as
 ``fn(counters=..., **env_kwargs)`` (``--env-kwargs '{"step_sleep": 0.1}'``) and returns a TorchRL
@@ -42,44 +48,51 @@ def resolve(dotted: str):
 # ----------------------------------------------------------------------------------------------
 # loss speed options
 # ----------------------------------------------------------------------------------------------
-def bench_loss_options(modes=None, n: int = 100, rounds: int = 3, batch: int = 256,
-                       obs_dim: int = 129, act_dim: int = 2, seed: int = 0) -> dict:
-    """updates/s of each SACUpdater mode (median over interleaved rounds) + correctness.
+def bench_loss_options(modes=None, n: int = 100, rounds: int = 3, obs_dim: int = 129, act_dim: int = 2,
+                       seed: int = 0, overrides=(), alpha_init: float = 0.7) -> dict:
+    """updates/s of each update mode (median over interleaved rounds) + correctness.
 
+    Modes: ``benchmarks.loss_options.ALL_MODES`` (the two production modes of ``SACUpdater`` and the
+    benchmark-only options), networks, batch size, gamma, lr, tau and target entropy from conf/train.yaml's
+    ``sac`` (with ``overrides``); ``alpha_init`` 0.7 instead of the YAML's 1.0, so that ``loss_alpha``
+    (= -log alpha * (...)) is not 0 in the correctness check.
     Correctness: on one fixed batch and seed, the mode's loss values vs plain SACLoss.forward
     (max relative difference over loss_actor / loss_qvalue / loss_alpha / entropy).
     """
+    import dataclasses
+
+    from benchmarks.loss_options import ALL_MODES, is_fast, loss_outputs, make_updater
+    from losses.config import SACConfig
     from losses.networks import make_actor_critic
     from losses.sac import FastSACLoss, batch_tensors
-    from losses.updater import MODES, SACUpdater
+    from rl_env.factory import default_config
     from tests.batches import random_batch
 
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)  # as in the trainer
-    modes = list(modes or MODES)
-    td = random_batch(batch, obs_dim, act_dim, seed=seed)
+    sac = dataclasses.replace(SACConfig.from_mapping(default_config(list(overrides))["sac"]), alpha_init=alpha_init)
+    modes = list(modes or ALL_MODES)
+    td = random_batch(sac.batch_size, obs_dim, act_dim, seed=seed, gamma=sac.gamma)
     bt = batch_tensors(td)
     ups, res = {}, {}
     for mode in modes:
         torch.manual_seed(seed)
-        actor, qnet = make_actor_critic(obs_dim, act_dim)
-        loss = FastSACLoss(actor, qnet, gamma=0.96, alpha_init=0.7)
+        actor, qnet = make_actor_critic(obs_dim, act_dim, sac.hidden, sac.activation)
+        loss = FastSACLoss(actor, qnet, gamma=sac.gamma, alpha_init=sac.alpha_init,
+                           target_entropy=sac.target_entropy, activation=sac.activation)
         # correctness on the initial parameters
         torch.manual_seed(seed + 1)
         ref = loss(td.clone())
         ref_v = [float(ref[k].detach()) for k in ("loss_actor", "loss_qvalue", "loss_alpha", "entropy")]
-        up = SACUpdater(loss, mode=mode)
+        up = make_updater(loss, lr=sac.lr, tau=sac.tau, mode=mode)
         torch.manual_seed(seed + 1)
-        with up._autocast():
-            if mode.startswith("fast"):
-                out = up._fn(*bt)
-                got = [float(out[i].detach()) for i in (1, 2, 3, 5)]
-            else:
-                out = loss(td.clone())
-                got = [float(out[k].detach()) for k in ("loss_actor", "loss_qvalue", "loss_alpha",
-                                                         "entropy")]
+        out = loss_outputs(up, td.clone())
+        if is_fast(mode):
+            got = [float(out[i].detach()) for i in (1, 2, 3, 5)]
+        else:
+            got = [float(out[k].detach()) for k in ("loss_actor", "loss_qvalue", "loss_alpha", "entropy")]
         rel = max(abs(a - b) / max(abs(b), 1e-3) for a, b in zip(got, ref_v))
-        b = bt if mode.startswith("fast") else td
+        b = bt if is_fast(mode) else td
         t0 = time.perf_counter()
         up.step(b)  # first step (compiles for *_compile modes)
         first = time.perf_counter() - t0
@@ -89,7 +102,7 @@ def bench_loss_options(modes=None, n: int = 100, rounds: int = 3, batch: int = 2
         res[mode] = {"rel_diff_vs_sacloss": rel, "first_step_s": first, "rates": []}
     for _ in range(rounds):  # interleave: the machine is shared and noisy
         for mode in modes:
-            b = bt if mode.startswith("fast") else td
+            b = bt if is_fast(mode) else td
             t0 = time.perf_counter()
             for _ in range(n):
                 ups[mode].step(b)
@@ -104,14 +117,25 @@ def bench_loss_options(modes=None, n: int = 100, rounds: int = 3, batch: int = 2
 # ----------------------------------------------------------------------------------------------
 # end-to-end
 # ----------------------------------------------------------------------------------------------
+def run_config(realtime: bool, loss_mode: str, warmup: int, overrides=()) -> dict:
+    """The train config of the benchmark: conf/train.yaml with a 200k buffer and the options, then ``overrides``."""
+    from rl_env.factory import default_config
+
+    return default_config(["sac.buffer_size=200000", f"sac.warmup_frames={warmup}", f"sac.update={loss_mode}",
+                           f"realtime={str(realtime).lower()}", *overrides])
+
+
 def run(env: str, seconds: float, mode: str, realtime: bool, loss_mode: str, env_kwargs: dict,
-        run_dir: Path | None, warmup: int) -> dict:
+        run_dir: Path | None, warmup: int, overrides=()) -> dict:
     from pipeline.learner import LearnerConfig, run_async, run_sync
+    from rl_env.factory import rl_config
 
     factory = resolve(env)
-    cfg = LearnerConfig(realtime=realtime, loss_mode=loss_mode, buffer_size=200_000,
-                        warmup_frames=warmup, log_every_s=5.0, checkpoint_every_s=1e9,
-                        save_buffer_every_s=0)
+    train_cfg = run_config(realtime, loss_mode, warmup, overrides)
+    if env == DEFAULT_ENV and "cfg" not in env_kwargs:
+        env_kwargs = {**env_kwargs, "cfg": train_cfg}  # the racing env drives the same config
+    cfg = LearnerConfig.from_run_config(train_cfg, obs_dim=rl_config(train_cfg).obs_size, log_every_s=5.0,
+                                        save_buffer_every_s=0).replace(checkpoint_every_s=1e9)
     tmp = None
     if run_dir is None:
         tmp = tempfile.TemporaryDirectory(prefix="bench_train_")
@@ -123,8 +147,8 @@ def run(env: str, seconds: float, mode: str, realtime: bool, loss_mode: str, env
         s = run_sync(factory, run_dir, cfg=cfg, env_kwargs=env_kwargs, max_wall_s=seconds)
     out = {
         "updates_per_s": s["updates_per_s"], "env_steps_per_s": s["env_steps_per_s"],
-        "utd": s["utd"], "measure_s": s.get("measure_s"), "mode": mode, "realtime": realtime,
-        "loss_mode": loss_mode, "env": env, "env_steps": s["env_steps"], "updates": s["updates"],
+        "utd": s["utd"], "measure_s": s.get("measure_s"), "mode": mode, "realtime": cfg.realtime,
+        "loss_mode": cfg.sac.update, "env": env, "env_steps": s["env_steps"], "updates": s["updates"],
         "syncs": s.get("syncs"), "sync_ms_mean": s.get("sync_ms_mean"),
         "trainer_died": s.get("trainer_died"), "wall_s": time.monotonic() - t0,
         "update_ms": s["metrics"].get("update_ms"), "sample_ms": s["metrics"].get("sample_ms"),
@@ -142,13 +166,14 @@ def main(argv=None) -> None:
     ap.add_argument("--seconds", type=float, default=30.0, help="wall-clock budget of the run")
     ap.add_argument("--mode", choices=("async", "sync"), default="async")
     ap.add_argument("--realtime", action="store_true", help="no back-pressure, wall-clock sync")
-    ap.add_argument("--loss-mode", default="fast_bf16")
-    ap.add_argument("--warmup", type=int, default=1000, help="frames before the first update")
+    ap.add_argument("--loss-mode", default="fast_bf16", help="sac.update (fast_bf16, torchrl)")
+    ap.add_argument("--warmup", type=int, default=1000, help="frames before the first update (sac.warmup_frames)")
     ap.add_argument("--run-dir", type=Path, default=None, help="keep the run here (default: temp)")
     ap.add_argument("--loss-options", action="store_true", help="benchmark SAC update options")
     ap.add_argument("--modes", default=None, help="comma list for --loss-options")
     ap.add_argument("--n", type=int, default=100, help="updates per round (--loss-options)")
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("overrides", nargs="*", help="Hydra overrides of conf/train.yaml, e.g. sac.hidden=[128,128]")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     if not args.json:
@@ -156,7 +181,7 @@ def main(argv=None) -> None:
 
     if args.loss_options:
         res = bench_loss_options(args.modes.split(",") if args.modes else None, n=args.n,
-                                 rounds=args.rounds)
+                                 rounds=args.rounds, overrides=args.overrides)
         if args.json:
             print(json.dumps(res))
         else:
@@ -166,15 +191,8 @@ def main(argv=None) -> None:
                       f"{r['first_step_s']:10.2f} {r['rel_diff_vs_sacloss']:9.1e}")
         return
     env_kwargs = json.loads(args.env_kwargs)
-    if args.env == DEFAULT_ENV and "cfg" not in env_kwargs:
-        from hydra import compose, initialize_config_dir
-        from omegaconf import OmegaConf
-
-        from rl_env.factory import CONF_DIR
-
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            env_kwargs["cfg"] = OmegaConf.to_container(compose("train"), resolve=True)
-    out = run(args.env, args.seconds, args.mode, args.realtime, args.loss_mode, env_kwargs, args.run_dir, args.warmup)
+    out = run(args.env, args.seconds, args.mode, args.realtime, args.loss_mode, env_kwargs, args.run_dir, args.warmup,
+              args.overrides)
     if args.json:
         print(json.dumps(out))
     else:

@@ -75,11 +75,6 @@ def push_weights(collector: AsyncCollector, weights: TensorDict | torch.nn.Modul
     collector.update_policy_weights_(weights)
 
 
-def worker_alive(collector: AsyncCollector) -> bool:
-    procs = getattr(collector, "procs", None) or []
-    return bool(procs) and all(p.is_alive() for p in procs)
-
-
 def check_collector(collector: AsyncCollector) -> None:
     """Raise :class:`ActingProcessDied` (with pid and exit code) if the worker is gone."""
     for i, p in enumerate(getattr(collector, "procs", None) or []):

@@ -39,7 +39,7 @@ def make_env(counters=None, *, cfg: Mapping[str, Any], seed: int = 0, run_dir: s
                       budget_s=budget_s)
     log.info("acting on %s: %s mode, base %s, recovery %s, %s", type(env.car).__name__, env.cfg.mode,
              type(env.base).__name__ if env.base else "none", type(env.recovery).__name__, env.track.name)
-    if counters is not None and hasattr(env.car, "halt_when"):  # a real car: stop as soon as the run ends
+    if counters is not None:  # a real car stops itself as soon as the run ends (a simulator ignores this)
         env.car.halt_when(lambda: real_car_halt_reason(counters))
     return GymWrapper(env, device="cpu")
 

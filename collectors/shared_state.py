@@ -45,8 +45,8 @@ import torch
 from tensordict import TensorDict
 
 # int64 slots
-_ENV_STEPS, _UPDATES, _AGENT_ENABLED, _STOP, _BACKPRESSURE, _TRAIN_START, _CKPT_REQ, _CKPT_DONE, \
-    _TRAINER_BEAT_MS, _ACTOR_BEAT_MS, _PUSHED_VERSION, _TRAIN_START_UPDATES, _N_I64 = range(13)
+_ENV_STEPS, _UPDATES, _AGENT_ENABLED, _STOP, _BACKPRESSURE, _TRAIN_START, _TRAINER_BEAT_MS, _PUSHED_VERSION, \
+    _TRAIN_START_UPDATES, _N_I64 = range(10)
 
 METRIC_NAMES = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy", "updates_per_s",
                 "sample_ms", "update_ms")
@@ -149,12 +149,6 @@ class SharedCounters:
         return 0.0 if beat == 0 else (_now_ms() - beat) / 1000.0
 
     @property
-    def actor_heartbeat_age_s(self) -> float:
-        """Seconds since the acting env's last step (0.0 before its first step)."""
-        beat = int(self._i[_ACTOR_BEAT_MS])
-        return 0.0 if beat == 0 else (_now_ms() - beat) / 1000.0
-
-    @property
     def pushed_version(self) -> int:
         """Version of the weights the orchestrator last pushed into the acting policy."""
         return int(self._i[_PUSHED_VERSION])
@@ -176,7 +170,6 @@ class SharedCounters:
             time.sleep(10 * self.poll_s)
         self.wait_for_trainer()
         self._i[_ENV_STEPS] += 1
-        self._i[_ACTOR_BEAT_MS] = _now_ms()
         return int(self._i[_AGENT_ENABLED])
 
     def actor_lead(self) -> float:
@@ -243,27 +236,6 @@ class SharedCounters:
             self.trainer_beat()
             time.sleep(self.poll_s)
         return not self.stop
-
-    # -- checkpoint requests (orchestrator -> trainer) ------------------------------------------
-    def request_checkpoint(self) -> int:
-        self._i[_CKPT_REQ] += 1
-        return int(self._i[_CKPT_REQ])
-
-    def pending_checkpoint(self) -> int:
-        """Request id not yet served (0 if none)."""
-        req, done = int(self._i[_CKPT_REQ]), int(self._i[_CKPT_DONE])
-        return req if req > done else 0
-
-    def checkpoint_done(self, req: int) -> None:
-        self._i[_CKPT_DONE] = int(req)
-
-    def wait_checkpoint(self, req: int, timeout: float = 30.0) -> bool:
-        t0 = time.monotonic()
-        while int(self._i[_CKPT_DONE]) < req:
-            if time.monotonic() - t0 > timeout:
-                return False
-            time.sleep(0.01)
-        return True
 
     # -- metrics (trainer -> orchestrator) -------------------------------------------------------
     def set_metrics(self, **values: float) -> None:

@@ -7,7 +7,7 @@ from typing import Any, Callable, Mapping
 from controllers.base import Controller
 from controllers.ftg import FTG, FTGParams, build_ftg
 from controllers.map import MAPController, build_map
-from controllers.pure_pursuit import PursuitParams, PurePursuit
+from controllers.pure_pursuit import PurePursuit, PursuitParams
 
 
 def _params(cls, cfg: Mapping[str, Any], skip: tuple[str, ...] = ("name",)) -> Any:

@@ -8,7 +8,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-
 from controllers.base import Controller
 from envs.car import CarState, Scan
 from envs.tracks.track import Raceline

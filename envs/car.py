@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -47,10 +48,20 @@ class CarFault(RuntimeError):
 
 
 class Car(ABC):
-    """What a controller or environment may do with a car."""
+    """What a controller or environment may do with a car.
+
+    Optional capabilities, declared by every car (callers ask these, they never probe with ``hasattr``):
+
+    * ``can_teleport``: the car can be seeded (:meth:`seed`), restarted on the start line (:meth:`reset`)
+      and put anywhere (:meth:`place`): a simulator. Otherwise (a real car) these raise ``NotImplementedError``.
+    * :meth:`halt_when`: a car that stops itself (a real car's watchdog) polls the condition and stops for
+      good once it gives a reason; by default nothing happens (a simulator moves only when advanced).
+    """
 
     #: Rear-axle-centre offset behind the pose reference point along the car's x axis [m].
     rear_axle_offset: float = 0.0
+    #: Whether :meth:`seed`, :meth:`reset` and :meth:`place` work (a simulator); False for a real car.
+    can_teleport: bool = False
 
     @abstractmethod
     def now(self) -> float:
@@ -74,6 +85,22 @@ class Car(ABC):
 
     def wait_ready(self) -> None:
         """Block until the car can be driven again after a :class:`CarFault` (a simulator never faults)."""
+
+    def seed(self, seed: int) -> None:
+        """Seed the car's randomness (only where :attr:`can_teleport`)."""
+        raise NotImplementedError(f"{type(self).__name__} cannot be seeded (can_teleport is False)")
+
+    def reset(self, pose: tuple[float, float, float] | None = None, speed: float = 0.0) -> None:
+        """Restart the car at ``pose`` (default: the start line) at ``speed`` (only where :attr:`can_teleport`)."""
+        raise NotImplementedError(f"{type(self).__name__} cannot be restarted (can_teleport is False)")
+
+    def place(self, pose: tuple[float, float, float], speed: float = 0.0) -> None:
+        """Put the car at ``pose`` (x, y, yaw) at ``speed``; time goes on (only where :attr:`can_teleport`)."""
+        raise NotImplementedError(f"{type(self).__name__} cannot be placed (can_teleport is False)")
+
+    def halt_when(self, condition: Callable[[], str | None]) -> None:
+        """Stop for good once ``condition()`` returns a reason, checked by the car itself (a real car's
+        watchdog). The default does nothing: a car that moves only when advanced needs no such stop."""
 
     def stop(self) -> None:
         """Command a standstill with straight wheels."""

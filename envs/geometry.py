@@ -10,14 +10,6 @@ def wrap_angle(a):
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def to_car_frame(points: np.ndarray, x: float, y: float, yaw: float) -> np.ndarray:
-    """Express world points (..., 2) in the car frame at pose (x, y, yaw)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    dx = points[..., 0] - x
-    dy = points[..., 1] - y
-    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
-
-
 @numba.njit(cache=True)
 def point_in_polygon(x: float, y: float, poly: np.ndarray) -> bool:
     """Even-odd ray casting test of (x, y) against a closed polygon (N, 2)."""

@@ -79,9 +79,5 @@ class LapCounter:
         return lap
 
     @property
-    def current_violations(self) -> int:
-        return self._violations
-
-    @property
     def progress(self) -> float:
         return self._progress

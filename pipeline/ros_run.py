@@ -28,8 +28,8 @@ from envs.ros.config import RosConfig
 from envs.ros.runtime import RosUnavailable, exit_on_sigterm, require_ros
 from pipeline import train
 from pipeline.reporting.tables import format_table
-from pipeline.runs.figures import LapProfile
 from pipeline.runs.config import policy_name
+from pipeline.runs.figures import LapProfile
 from pipeline.runs.training import deploy_trained
 
 log = logging.getLogger("pipeline.ros_run")

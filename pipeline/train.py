@@ -26,11 +26,11 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from pipeline.runs import stages
-from pipeline.runs.config import baseline_config, group_config, on_track, policy_name
 from pipeline.reporting.tables import format_table
-from pipeline.runs.figures import plot_training
+from pipeline.runs import stages
+from pipeline.runs.config import baseline_config, policy_name
 from pipeline.runs.directory import SUMMARY, read_events, read_json, write_failure
+from pipeline.runs.figures import plot_training
 from pipeline.runs.training import run
 
 log = logging.getLogger("pipeline.train")

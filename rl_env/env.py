@@ -77,11 +77,14 @@ class RLConfig:
 
 
 class StepGate(Protocol):
-    """Hook of the acting process (``collectors.sync.SharedCounters``): back-pressure before each
-    RL step, the step count, and the agent on/off switch."""
+    """Hook of the acting process (``collectors.shared_state.SharedCounters``): back-pressure before
+    each RL step, the step count, the agent on/off switch, and the stop once the budget is spent."""
 
     def acting_step(self) -> int:
         """Block while the trainer lags behind, count the step; 0 when the agent must stay off."""
+
+    def request_stop(self) -> None:
+        """The driving budget is spent: the run stops."""
 
 
 @dataclass
@@ -252,7 +255,7 @@ class RacingEnv(gym.Env):
         that is gymnasium's reproducibility contract; a real car cannot be teleported.
         """
         super().reset(seed=seed)
-        if seed is not None and hasattr(self.car, "seed"):
+        if seed is not None and self.car.can_teleport:
             self.car.seed(seed)
             self.car.reset()
             self._start_clock()
@@ -301,7 +304,7 @@ class RacingEnv(gym.Env):
         msg = (f"recovery did not realign the car within {self.cfg.max_recovery_time:.0f} s "
                f"(from d={start.d:.2f} m, dpsi={start.dpsi:.2f} rad, v_x={start.state.v_x:.1f} m/s "
                f"to d={t.d:.2f} m, dpsi={t.dpsi:.2f} rad)")
-        if not hasattr(self.car, "place"):
+        if not self.car.can_teleport:
             self.car.stop()
             raise RuntimeError(msg + ": the car was stopped")
         x, y, yaw, _ = self.track.raceline.curve.at(t.s)
@@ -356,7 +359,7 @@ class RacingEnv(gym.Env):
         truncated = over_budget or self._faulted
         if self.curricula_file and (truncated or self.env_steps % 50 == 0):
             cur.save(self.curricula_file)
-        if over_budget and hasattr(self.gate, "request_stop"):
+        if over_budget and self.gate is not None:
             self.gate.request_stop()
         info = {"car_fault": self._faulted, "violation": stats.violation,
                 "heading_filter": stats.heading and not stats.violation,

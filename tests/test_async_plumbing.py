@@ -19,6 +19,7 @@ import pytest
 import torch
 
 OBS_DIM, ACT_DIM = 129, 2
+HIDDEN = (256, 256)  # sac.hidden of conf/train.yaml
 
 
 class ToyRacingEnv(gym.Env):
@@ -180,8 +181,8 @@ def test_nstep_loss_target_hand_computed(tmp_path):
     _write_one_by_one(rb, _trajectory([1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11], terminal_at=(4,)))
     batch = rb[:6].clone()
     torch.manual_seed(0)
-    actor, qnet = make_actor_critic()
-    loss = FastSACLoss(actor, qnet, gamma=0.96)
+    actor, qnet = make_actor_critic(OBS_DIM, ACT_DIM, HIDDEN)
+    loss = FastSACLoss(actor, qnet, gamma=0.96, alpha_init=1.0)
     check_gamma_consistency(loss, batch)
     # target Q = 10, online Q = 0, alpha ~ 0 (exp(-40)): y = R_n + 0.96^k * (1 - terminated) * 10
     _const_q(loss, 0.0, 10.0)
@@ -206,7 +207,7 @@ def test_fast_loss_matches_sacloss():
     from tests.batches import random_batch
 
     torch.manual_seed(0)
-    actor, qnet = make_actor_critic()
+    actor, qnet = make_actor_critic(OBS_DIM, ACT_DIM, HIDDEN)
     loss = FastSACLoss(actor, qnet, gamma=0.96, alpha_init=0.7)
     td = random_batch(256)
     params = [p for p in loss.parameters() if p.requires_grad]
@@ -274,14 +275,23 @@ class _Probe:
                 c.request_stop()  # ends the run (the orchestrator then shuts down)
 
 
+def _learner_cfg(overrides=(), **plumbing):
+    """The learner config of conf/train.yaml (with Hydra ``overrides``) for the toy env; checkpoints
+    only at exit; ``plumbing`` overrides the process constants."""
+    from pipeline.learner import LearnerConfig
+    from rl_env.factory import default_config
+
+    cfg = LearnerConfig.from_run_config(default_config(list(overrides)), obs_dim=OBS_DIM, **plumbing)
+    return cfg.replace(checkpoint_every_s=1e9)
+
+
 @pytest.fixture(scope="module")
 def async_run(tmp_path_factory):
-    from pipeline.learner import LearnerConfig, run_async
+    from pipeline.learner import run_async
 
     run_dir = tmp_path_factory.mktemp("async_run")
-    cfg = LearnerConfig(buffer_size=20_000, warmup_frames=256, metrics_every_updates=20,
-                        publish_every_updates=4, log_every_s=1e9, checkpoint_every_s=1e9,
-                        save_buffer_every_s=0)
+    cfg = _learner_cfg(["sac.buffer_size=20000", "sac.warmup_frames=256"], metrics_every_updates=20,
+                       publish_every_updates=4, log_every_s=1e9, save_buffer_every_s=0)
     probe = _Probe()
     t0 = time.monotonic()
     summary = run_async(make_toy_env, run_dir, cfg=cfg, max_wall_s=40.0, on_tick=probe)
@@ -316,10 +326,11 @@ def test_killed_trainer_reported_and_acting_goes_on(async_run):
 
 def test_trainer_exception_reported_with_traceback(tmp_path):
     """A trainer that raises: its traceback is reported, the acting side keeps stepping."""
-    from pipeline.learner import LearnerConfig, run_async
+    from pipeline.learner import run_async
 
-    cfg = LearnerConfig(buffer_size=5_000, loss_mode="no-such-mode", log_every_s=1e9,
-                        checkpoint_every_s=1e9, save_buffer_every_s=0)
+    # sac.update is checked by SACUpdater, which the trainer process builds: it raises there
+    cfg = _learner_cfg(["sac.buffer_size=5000", "sac.update=no-such-mode"], log_every_s=1e9,
+                       save_buffer_every_s=0)
     seen = {}
 
     def tick(st):

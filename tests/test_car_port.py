@@ -116,3 +116,39 @@ def test_realtime_simulator_follows_the_wall_clock(c_track):
     for k in range(1, 9):
         car.advance_to(0.025 * k)
     assert time.monotonic() - t0 == pytest.approx(0.2, abs=0.05)
+
+
+def test_the_port_declares_optional_capabilities(c_track):
+    """Optional features are part of the port, declared per car (no hasattr probing): a simulator can
+    be teleported (seed, reset, place); a bare port car cannot, and ignores a halt condition."""
+    from envs.car import Car
+    from envs.ros.car import RosCar
+
+    class Bare(Car):
+        def now(self):
+            return 0.0
+
+        def state(self):
+            raise NotImplementedError
+
+        def scan(self):
+            return None
+
+        def send(self, steer, speed):
+            pass
+
+        def advance_to(self, t):
+            pass
+
+    sim, bare = SimCar(c_track, lidar=None), Bare()
+    assert sim.can_teleport and not bare.can_teleport and not RosCar.can_teleport
+    for call in (lambda: bare.seed(0), lambda: bare.reset(), lambda: bare.place((0.0, 0.0, 0.0))):
+        with pytest.raises(NotImplementedError, match="can_teleport is False"):
+            call()
+    sim.place((1.0, 2.0, 0.5), speed=1.0)
+    assert (sim.truth().x, sim.truth().y, sim.truth().yaw) == pytest.approx((1.0, 2.0, 0.5))
+    polled = []
+    for car in (sim, bare):
+        car.halt_when(lambda: polled.append(1) or "stop")  # no watchdog: never polled
+    assert polled == []
+    assert RosCar.halt_when is not Car.halt_when  # the real car stops itself

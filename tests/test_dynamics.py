@@ -21,16 +21,16 @@ def steady(vx: float, steer: float, tires, vehicle=VEH, seconds: float = 3.0, dt
 
 
 def test_steady_state_cornering_matches_linear_single_track(turbo):
-    """At low lateral acceleration the yaw rate equals the analytic v*delta/(l + K v^2)."""
+    """At low lateral acceleration the yaw rate equals the analytic v*delta/(wb + K v^2)."""
     m, lf, lr = VEH.m, VEH.l_f, VEH.l_r
-    l = lf + lr
+    wb = lf + lr
     # Cornering stiffness = slope of the magic formula at zero slip: mu * Fz * B * C * D.
-    cf = turbo.mu * m * G * lr / l * turbo.front.B * turbo.front.C * turbo.front.D
-    cr = turbo.mu * m * G * lf / l * turbo.rear.B * turbo.rear.C * turbo.rear.D
-    K = m / l * (lr / cf - lf / cr)  # understeer gradient [rad / (m/s^2)]
+    cf = turbo.mu * m * G * lr / wb * turbo.front.B * turbo.front.C * turbo.front.D
+    cr = turbo.mu * m * G * lf / wb * turbo.rear.B * turbo.rear.C * turbo.rear.D
+    K = m / wb * (lr / cf - lf / cr)  # understeer gradient [rad / (m/s^2)]
     for v, steer in [(3.0, 0.01), (4.0, 0.01), (6.0, 0.005)]:
         x = steady(v, steer, turbo)
-        expected = x[dyn.VX] * steer / (l + K * x[dyn.VX] ** 2)
+        expected = x[dyn.VX] * steer / (wb + K * x[dyn.VX] ** 2)
         assert x[dyn.R] == pytest.approx(expected, rel=0.02), (v, steer)
         assert x[dyn.R] * x[dyn.VX] < 1.0  # still the linear regime
 

@@ -13,8 +13,8 @@ import pytest
 import yaml
 
 from envs.laps import Lap
-from pipeline.runs.protocol import deployment_metrics
 from pipeline.reporting.sweep_report import report
+from pipeline.runs.protocol import deployment_metrics
 
 CLEAN = 3  # deploy_cfg.clean_laps of the hand-made runs
 

@@ -1,6 +1,7 @@
 """The racing RL env: action composition, observation, reward, terminals, curricula, state machine."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -9,12 +10,15 @@ from gymnasium.utils.env_checker import check_env
 
 from controllers import make_controller
 from controllers.base import Controller
-from rl_env.env import Curricula, RLConfig, RacingEnv
 from envs.car import Car
 from envs.sim import SimCar, SimEffects, VehicleParams
 from envs.sim import dynamics as dyn
+from rl_env.env import Curricula, RacingEnv, RLConfig
+from rl_env.factory import default_config, make_rl_config
 
 VEH = VehicleParams()
+
+RL = make_rl_config(default_config()["rl"])  # the paper's values, from conf/train.yaml
 
 
 class Constant(Controller):
@@ -33,7 +37,7 @@ class RecordingCar(SimCar):
         super().send(steer, speed)
 
 
-def make(c_track, turbo, base=None, cfg=RLConfig(), effects=SimEffects.none(), **kw):
+def make(c_track, turbo, base=None, cfg=RL, effects=SimEffects.none(), **kw):
     car = RecordingCar(c_track, VEH, turbo, effects, lidar=None)
     car.sent = []
     base = base or make_controller({"name": "map"}, c_track, VEH, "turbo")
@@ -49,7 +53,7 @@ def test_observation_layout_and_size(c_track, turbo):
     env, car = make(c_track, turbo)
     obs, _ = env.reset()
     assert obs.shape == (129,) and obs.dtype == np.float32
-    env_e2e, _ = make(c_track, turbo, cfg=RLConfig(mode="e2e"))
+    env_e2e, _ = make(c_track, turbo, cfg=dataclasses.replace(RL, mode="e2e"))
     assert env_e2e.reset()[0].shape == (127,)
     # the first raceline point is 0.3 m straight ahead of a car on the raceline, in units of the 6 m horizon
     line = obs[9:9 + 40].reshape(20, 2)
@@ -81,7 +85,7 @@ def test_residual_is_added_to_every_base_command_within_bounds(c_track, turbo):
 
 
 def test_e2e_action_uses_the_speed_curriculum(c_track, turbo):
-    env, car = make(c_track, turbo, cfg=RLConfig(mode="e2e"))
+    env, car = make(c_track, turbo, cfg=dataclasses.replace(RL, mode="e2e"))
     env.reset()
     assert env.command(np.array([1.0, 1.0])) == pytest.approx((0.42, 1.0))  # alpha starts at 1 m/s
     assert env.command(np.array([-1.0, -1.0])) == pytest.approx((-0.42, 0.5))
@@ -186,7 +190,7 @@ def test_heading_filter_is_terminal_but_not_a_violation(c_track, turbo):
 
 
 def test_curricula_widen_after_laps_and_clip(c_track, turbo):
-    cfg = RLConfig(mode="e2e")
+    cfg = dataclasses.replace(RL, mode="e2e")
     env, car = make(c_track, turbo, cfg=cfg)
     env.reset()
     cur = env.curricula
@@ -222,7 +226,7 @@ def test_curricula_persist_across_episodes(c_track, turbo):
 
 
 def test_15hz_deployment_rate(c_track, turbo):
-    env, car = make(c_track, turbo, cfg=RLConfig(rl_rate_hz=15.0))
+    env, car = make(c_track, turbo, cfg=dataclasses.replace(RL, rl_rate_hz=15.0))
     env.reset()
     for _ in range(15):
         env.step(np.zeros(2))
@@ -233,9 +237,9 @@ def test_15hz_deployment_rate(c_track, turbo):
 def test_residual_mode_needs_a_base_controller(c_track, turbo):
     car = SimCar(c_track, lidar=None)
     with pytest.raises(ValueError, match="residual mode needs a base controller"):
-        RacingEnv(car, c_track, None, Constant(0, 1), RLConfig())
+        RacingEnv(car, c_track, None, Constant(0, 1), RL)
     with pytest.raises(ValueError, match="unknown RL mode 'foo'"):
-        RLConfig(mode="foo")
+        RLConfig(**{**vars(RL), "mode": "foo"})
 
 
 def test_torchrl_env_specs():
@@ -255,7 +259,7 @@ def test_torchrl_env_specs():
 
 def test_hopeless_recovery_puts_a_simulated_car_back_on_the_line(c_track, turbo):
     """A car that cannot be driven back (here: a stub base that drives straight) is placed back."""
-    env, car = make(c_track, turbo, base=Constant(0.0, 2.0), cfg=RLConfig(max_recovery_time=2.0))
+    env, car = make(c_track, turbo, base=Constant(0.0, 2.0), cfg=dataclasses.replace(RL, max_recovery_time=2.0))
     env.reset()
     car.x[dyn.PSI] += 1.2  # heading filter terminal
     _, r, term, _, _ = env.step(np.zeros(2))
@@ -268,6 +272,8 @@ def test_hopeless_recovery_puts_a_simulated_car_back_on_the_line(c_track, turbo)
 
 class UnplaceableCar(Car):
     """A simulated car behind the bare ``Car`` port: like a real car, nobody can carry it back."""
+
+    can_teleport = False  # the port's default, declared: no seed/reset/place
 
     def __init__(self, sim: SimCar):
         self.sim = sim
@@ -293,7 +299,7 @@ def test_hopeless_recovery_stops_a_real_car_with_an_error(c_track, turbo):
     sim = RecordingCar(c_track, VEH, turbo, SimEffects.none(), lidar=None)
     sim.sent = []
     base = Constant(0.0, 2.0)
-    env = RacingEnv(UnplaceableCar(sim), c_track, base, base, RLConfig(max_recovery_time=2.0))
+    env = RacingEnv(UnplaceableCar(sim), c_track, base, base, dataclasses.replace(RL, max_recovery_time=2.0))
     env.reset()
     sim.x[dyn.PSI] += 1.2
     assert env.step(np.zeros(2))[2]
@@ -305,7 +311,7 @@ def test_hopeless_recovery_stops_a_real_car_with_an_error(c_track, turbo):
 def test_driving_budget_ends_a_recovery_and_truncates_the_next_step(c_track, turbo):
     """The battery is minutes of driving: a recovery that would go on past the budget stops at it,
     and the next step is truncated (the run stops there, not max_recovery_time later)."""
-    env, car = make(c_track, turbo, base=Constant(0.0, 2.0), cfg=RLConfig(max_recovery_time=20.0), budget_s=3.0)
+    env, car = make(c_track, turbo, base=Constant(0.0, 2.0), cfg=dataclasses.replace(RL, max_recovery_time=20.0), budget_s=3.0)
     env.reset()
     car.x[dyn.PSI] += 1.2  # heading filter terminal, and a base that never realigns
     _, _, term, trunc, _ = env.step(np.zeros(2))

@@ -98,11 +98,13 @@ class Gate:
 def test_a_car_fault_truncates_the_episode_and_reset_waits_for_the_car(c_track, tmp_path):
     from controllers.pure_pursuit import PurePursuit
     from rl_env.env import EventLog, RacingEnv
+    from rl_env.factory import default_config, make_rl_config
 
     car = FaultyCar(c_track, lidar=None)
     pp = PurePursuit(c_track.raceline)
     gate = Gate()
-    env = RacingEnv(car, c_track, pp, pp, events=EventLog(tmp_path / "events.csv"), gate=gate)
+    rl = make_rl_config(default_config()["rl"])
+    env = RacingEnv(car, c_track, pp, pp, rl, events=EventLog(tmp_path / "events.csv"), gate=gate)
     env.reset()
     zero = np.zeros(2, np.float32)
     for _ in range(3):

@@ -53,7 +53,7 @@ def test_frenet_round_trip_below_1cm(c_track):
         s_hat, d_hat = curve.project(x, y)
         ds = (s_hat - si + curve.length / 2) % curve.length - curve.length / 2
         assert abs(ds) < 0.01 and abs(d_hat - di) < 0.01
-        s_hat2, d_hat2 = curve.project(x, y, s_hint=(si + 0.2) % curve.length)
+        s_hat2, _ = curve.project(x, y, s_hint=(si + 0.2) % curve.length)
         assert abs((s_hat2 - si + curve.length / 2) % curve.length - curve.length / 2) < 0.01
 
 

@@ -43,7 +43,13 @@ WATCHDOG_PERIOD_S = 0.02
 
 
 class RosCar(Car):
-    """``Car`` over ROS 2: subscribes to odometry and scans, publishes AckermannDriveStamped."""
+    """``Car`` over ROS 2: subscribes to odometry and scans, publishes AckermannDriveStamped.
+
+    Capabilities (see ``Car``): it cannot be teleported (``can_teleport`` False: a person has to carry it),
+    and it stops itself: :meth:`halt_when` is polled by the watchdog.
+    """
+
+    can_teleport = False
 
     def __init__(self, cfg: RosConfig = RosConfig(), vehicle: VehicleParams = VehicleParams()):
         require_ros()

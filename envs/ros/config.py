@@ -39,7 +39,7 @@ def validate_qos(name: str, spec: Any) -> None:
 
 def qos_profile(spec: str | Mapping[str, Any]):
     """An ``rclpy.qos.QoSProfile`` from a validated spec (imports rclpy)."""
-    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSPresetProfiles, QoSProfile, ReliabilityPolicy)
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSPresetProfiles, QoSProfile, ReliabilityPolicy
 
     if isinstance(spec, str):
         return QoSPresetProfiles.get_from_short_key(spec)

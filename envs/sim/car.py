@@ -43,6 +43,8 @@ class SimEffects:
 class SimCar(Car):
     """Simulated car on a track. ``advance_to`` integrates physics at a fixed step ``dt``."""
 
+    can_teleport = True  # seed, reset and place: the simulator's stand-in for a person carrying the car
+
     def __init__(self, track: Track, vehicle: VehicleParams = VehicleParams(), tires: TireParams | None = None,
                  effects: SimEffects = SimEffects(), lidar: LidarConfig | None = LidarConfig(), dt: float = 0.005,
                  seed: int = 0, realtime: bool = False):

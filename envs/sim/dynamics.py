@@ -10,8 +10,30 @@ import numba
 import numpy as np
 
 from envs.sim.vehicle import (
-    P_AMAX, P_AMIN, P_BF, P_BR, P_CF, P_CR, P_DF, P_DR, P_EF, P_ER, P_H, P_IZ, P_KP, P_LF, P_LR, P_LT, P_M,
-    P_MAXSTEER, P_MU, P_RATE, P_TAU, P_VDYN, P_VKIN, P_VMAX,
+    P_AMAX,
+    P_AMIN,
+    P_BF,
+    P_BR,
+    P_CF,
+    P_CR,
+    P_DF,
+    P_DR,
+    P_EF,
+    P_ER,
+    P_H,
+    P_IZ,
+    P_KP,
+    P_LF,
+    P_LR,
+    P_LT,
+    P_M,
+    P_MAXSTEER,
+    P_MU,
+    P_RATE,
+    P_TAU,
+    P_VDYN,
+    P_VKIN,
+    P_VMAX,
 )
 
 X, Y, PSI, VX, VY, R, DELTA = range(7)

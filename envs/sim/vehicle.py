@@ -106,7 +106,6 @@ class VehicleParams:
 # Layout of the flat parameter vector handed to the numba kernels.
 P_M, P_IZ, P_LF, P_LR, P_H, P_MU, P_BF, P_CF, P_DF, P_EF, P_BR, P_CR, P_DR, P_ER = range(14)
 P_TAU, P_RATE, P_KP, P_AMAX, P_AMIN, P_VMAX, P_VKIN, P_VDYN, P_LT, P_MAXSTEER = range(14, 24)
-N_PARAMS = 24
 
 
 def param_vector(vehicle: VehicleParams, tires: TireParams, mu_scale: float = 1.0) -> np.ndarray:

@@ -1,0 +1,166 @@
+"""losses/: the networks' activation, the fused loss against SACLoss for a non-ReLU activation, the
+target entropy, :func:`losses.make_sac` from conf/train.yaml, and the errors of unknown ``sac`` values.
+All on the synthetic batch of tests/batches.py, CPU, a few seconds."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+import torch
+from torch import nn
+
+OBS_DIM, ACT_DIM = 129, 2
+HIDDEN = (256, 256)  # sac.hidden of conf/train.yaml
+NAMES = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")
+
+
+@pytest.fixture(scope="module")
+def sac_node():
+    """The ``sac`` node of conf/train.yaml (composed once per module: Hydra takes ~1 s)."""
+    from rl_env.factory import default_config
+
+    return default_config()["sac"]
+
+
+def _activation_types(module: nn.Module) -> set[type]:
+    return {type(m) for m in module.modules()
+            if type(m).__module__.startswith("torch.nn.modules.activation")}
+
+
+# ----------------------------------------------------------------------------------------------
+# (a) the networks use sac.activation
+# ----------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("name, cls", [("elu", nn.ELU), ("tanh", nn.Tanh)])
+def test_networks_use_the_activation(name, cls):
+    from losses.networks import make_actor, make_actor_critic, make_qnet
+
+    nets = (make_actor(OBS_DIM, ACT_DIM, HIDDEN, name), make_qnet(OBS_DIM, ACT_DIM, HIDDEN, name),
+            *make_actor_critic(OBS_DIM, ACT_DIM, HIDDEN, name))
+    for net in nets:
+        acts = [m for m in net.modules() if isinstance(m, cls)]
+        assert len(acts) == len(HIDDEN), net          # one after each hidden layer
+        assert _activation_types(net) == {cls}, _activation_types(net)
+        assert not any(isinstance(m, nn.ReLU) for m in net.modules())
+    # the default is still ReLU
+    assert _activation_types(make_qnet(OBS_DIM, ACT_DIM, HIDDEN)) == {nn.ReLU}
+
+
+# ----------------------------------------------------------------------------------------------
+# (b) the fused loss equals SACLoss.forward for other activations too
+# ----------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("activation", ["elu", "tanh"])
+def test_fast_loss_matches_sacloss_other_activation(activation):
+    """As tests/test_async_plumbing.py::test_fast_loss_matches_sacloss (ReLU): same seeds, same
+    random-number consumption, same tolerances, values and gradients."""
+    from losses.networks import make_actor_critic
+    from losses.sac import FastSACLoss, batch_tensors
+    from tests.batches import random_batch
+
+    torch.manual_seed(0)
+    actor, qnet = make_actor_critic(OBS_DIM, ACT_DIM, HIDDEN, activation)
+    loss = FastSACLoss(actor, qnet, gamma=0.96, alpha_init=0.7, activation=activation)
+    td = random_batch(256)
+    params = [p for p in loss.parameters() if p.requires_grad]
+    torch.manual_seed(1)
+    ref = loss(td.clone())
+    (ref["loss_actor"] + ref["loss_qvalue"] + ref["loss_alpha"]).backward()
+    g_ref = [p.grad.clone() for p in params]
+    for p in params:
+        p.grad = None
+    torch.manual_seed(1)
+    fast = loss.fast_loss(*batch_tensors(td), compute_dtype=None)
+    fast[0].backward()
+    for k, v in zip(NAMES, fast[1:]):
+        assert torch.allclose(v, ref[k].detach(), rtol=1e-5, atol=1e-6), k
+    for gr, p in zip(g_ref, params):
+        assert torch.allclose(p.grad, gr, rtol=1e-4, atol=1e-6)
+
+
+# ----------------------------------------------------------------------------------------------
+# (c) sac.target_entropy reaches TorchRL's loss
+# ----------------------------------------------------------------------------------------------
+def test_target_entropy_reaches_the_loss():
+    from losses.networks import make_actor_critic
+    from losses.sac import FastSACLoss, batch_tensors
+    from tests.batches import random_batch
+
+    td = random_batch(256)
+    out = {}
+    for te in ("auto", -1.5):
+        torch.manual_seed(0)
+        actor, qnet = make_actor_critic(OBS_DIM, ACT_DIM, HIDDEN)
+        loss = FastSACLoss(actor, qnet, gamma=0.96, alpha_init=0.7, target_entropy=te)
+        torch.manual_seed(1)
+        ref = loss(td.clone())
+        torch.manual_seed(1)
+        fast = loss.fast_loss(*batch_tensors(td))
+        out[te] = (float(loss.target_entropy), ref, fast)
+    assert out["auto"][0] == -float(ACT_DIM)      # "auto" = -dim(action)
+    assert out[-1.5][0] == -1.5
+    # same networks, same samples: loss_alpha = -log(alpha) * (log_prob + target_entropy) moves by
+    # -log(0.7) * (-1.5 - (-2)); everything else stays
+    want = -math.log(0.7) * 0.5
+    for i, get in ((1, lambda r: r["loss_alpha"]), (2, lambda f: f[3])):
+        a, b = get(out["auto"][i]).detach(), get(out[-1.5][i]).detach()
+        assert not torch.allclose(a, b)
+        assert torch.allclose(b - a, torch.tensor(want), rtol=1e-4, atol=1e-6), (float(b - a), want)
+    for k in ("loss_actor", "loss_qvalue", "entropy"):
+        assert torch.equal(out["auto"][1][k], out[-1.5][1][k]), k
+
+
+# ----------------------------------------------------------------------------------------------
+# (d) make_sac from conf/train.yaml: both production update modes step
+# ----------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("update", ["fast_bf16", "torchrl"])
+def test_make_sac_from_the_yaml_steps(sac_node, update):
+    from losses import make_sac
+    from losses.config import SACConfig
+    from losses.sac import batch_tensors
+    from losses.updater import SACUpdater
+    from tests.batches import random_batch
+
+    cfg = SACConfig.from_mapping(sac_node)
+    assert cfg.update == "fast_bf16"  # the YAML's default
+    cfg = dataclasses.replace(cfg, update=update)
+    torch.manual_seed(0)
+    actor, loss, updater = make_sac(cfg, OBS_DIM)
+    assert updater.mode == update and updater.tau == cfg.tau
+    assert all(g["lr"] == cfg.lr for o in updater.optimizers for g in o.param_groups)
+    td = random_batch()
+    batch = td if update == "torchrl" else batch_tensors(td)
+    before = {k: v.clone() for k, v in actor.state_dict().items()}
+    tgt_before = [p.clone() for p in loss.target_qvalue_network_params.values(True, True)]
+    for _ in range(2):
+        out = updater.step(batch)
+    m = SACUpdater.metrics(out)
+    assert all(math.isfinite(v) for v in dataclasses.asdict(m).values()), m
+    assert m.alpha > 0
+    assert any(not torch.equal(v, before[k]) for k, v in actor.state_dict().items()), "actor did not move"
+    tgt = list(loss.target_qvalue_network_params.values(True, True))
+    assert any(not torch.equal(a, b) for a, b in zip(tgt, tgt_before)), "target critics did not move"
+
+
+# ----------------------------------------------------------------------------------------------
+# (e) unknown sac values: a ValueError that names the key
+# ----------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("key", ["activation", "update"])
+def test_unknown_sac_value_raises(sac_node, key):
+    from losses import make_sac
+    from losses.config import SACConfig
+    from losses.updater import SACUpdater
+
+    cfg = SACConfig.from_mapping({**sac_node, key: "no-such-value"})
+    with pytest.raises(ValueError, match=rf"sac\.{key}='no-such-value'"):
+        make_sac(cfg, OBS_DIM)
+    if key == "update":  # the updater itself checks it
+        _, loss, _ = make_sac(SACConfig.from_mapping(sac_node), OBS_DIM)
+        with pytest.raises(ValueError, match=r"sac\.update='no-such-value'"):
+            SACUpdater(loss, lr=cfg.lr, tau=cfg.tau, mode="no-such-value")
+    else:  # and so does the fused loss
+        from losses.networks import make_actor_critic
+        from losses.sac import FastSACLoss
+
+        actor, qnet = make_actor_critic(OBS_DIM, ACT_DIM, HIDDEN)
+        with pytest.raises(ValueError, match=r"sac\.activation='no-such-value'"):
+            FastSACLoss(actor, qnet, gamma=0.96, alpha_init=1.0, activation="no-such-value")
