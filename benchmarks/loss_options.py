@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import time
 
 import torch
 from tensordict import TensorDict
@@ -61,10 +60,8 @@ class OptionUpdater(SACUpdater):
             self.optimizers = [group_optimizers(*self.optimizers)]
         self.autocast = mode in ("torchrl_bf16", "fast_autocast")
         self._fn = functools.partial(loss.fast_loss, compute_dtype=compute_dtype(mode)) if is_fast(mode) else loss
-        if "compile" in mode:
+        if "compile" in mode:  # compiles on the first call (the benchmark's first_step_s)
             self._fn = torch.compile(self._fn, dynamic=False)
-        self.compile_s = 0.0
-        self._first = "compile" in mode
 
     def _autocast(self):
         return torch.autocast("cpu", dtype=torch.bfloat16) if self.autocast else contextlib.nullcontext()
@@ -77,7 +74,6 @@ class OptionUpdater(SACUpdater):
             return self._fn(batch)
 
     def step(self, batch):
-        t0 = time.perf_counter()
         for opt in self.optimizers:
             opt.zero_grad(set_to_none=True)
         out = self.forward(batch)
@@ -90,8 +86,6 @@ class OptionUpdater(SACUpdater):
                 torch._foreach_lerp_(self._tgt, self._src, self.tau)
             else:
                 self.target_updater.step()
-        if self._first:  # the first call compiles
-            self.compile_s, self._first = time.perf_counter() - t0, False
         return out
 
 

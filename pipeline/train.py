@@ -27,11 +27,10 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from pipeline.reporting.tables import format_table
-from pipeline.runs import stages
 from pipeline.runs.config import baseline_config, policy_name
-from pipeline.runs.directory import SUMMARY, read_events, read_json, write_failure
+from pipeline.runs.directory import read_events, write_failure
 from pipeline.runs.figures import plot_training
-from pipeline.runs.training import run
+from pipeline.runs.training import open_run, run
 
 log = logging.getLogger("pipeline.train")
 
@@ -43,29 +42,6 @@ def parallel_runs(processes_per_run: int) -> int:
 
 
 OmegaConf.register_new_resolver("parallel_runs", parallel_runs, replace=True)
-
-
-def open_run(cfg: DictConfig) -> tuple[Path, DictConfig, dict]:
-    """The run directory, its config and its summary so far: a fresh one, or the run to resume
-    (its saved config, with ``minutes`` and ``batteries`` from the command line; the run's latest
-    deployment moves from ``deploy/`` to its own directory, as the new one takes ``deploy/``)."""
-    if not cfg.resume:
-        run_dir = Path(HydraConfig.get().runtime.output_dir).absolute()
-        OmegaConf.save(cfg, run_dir / "config.yaml")
-        return run_dir, cfg, {}
-    run_dir = Path(cfg.resume).absolute()
-    if not (run_dir / "config.yaml").is_file():
-        raise ValueError(f"resume: {run_dir} is not a training run directory (no config.yaml)")
-    saved = OmegaConf.load(run_dir / "config.yaml")
-    saved.minutes, saved.batteries = cfg.minutes, cfg.batteries
-    saved.transfer_track = None  # a resumed run goes on on the track it is on
-    saved.references = saved.get("references", [])
-    summary = read_json(run_dir / SUMMARY) or {}
-    latest = next((d for d in summary.get("deployments", []) if d["dir"] == "deploy"), None)
-    if latest is not None and (run_dir / "deploy").is_dir():  # the new last deployment takes deploy/
-        latest["dir"] = stages.deploy_dir(latest["label"])
-        (run_dir / "deploy").rename(run_dir / latest["dir"])
-    return run_dir, saved, summary
 
 
 def print_result(summary: dict, cfg: DictConfig, run_dir: Path) -> None:
@@ -100,7 +76,7 @@ def main(cfg: DictConfig) -> None:
     start_processes_as_a_plain_run()
     run_dir = Path(HydraConfig.get().runtime.output_dir).absolute()
     try:
-        run_dir, cfg, summary = open_run(cfg)
+        run_dir, cfg, summary = open_run(cfg, run_dir)
         summary = run(cfg, run_dir, summary)
     except Exception as e:
         # Hydra's multirun goes on with the other runs and fails the sweep at its end; the record

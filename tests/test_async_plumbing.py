@@ -42,7 +42,6 @@ class ToyRacingEnv(gym.Env):
         self._rng = np.random.default_rng(seed)
         self._feat = self._rng.standard_normal((OBS_DIM - 3, 3)).astype(np.float32)
         self._s = np.zeros(3, np.float32)
-        self.residual_steps = 0  # steps driven with a non-zero residual
 
     def _obs(self):
         base = self._s.astype(np.float32)
@@ -60,7 +59,6 @@ class ToyRacingEnv(gym.Env):
             time.sleep(self.step_sleep)
         y, psi, _ = (float(x) for x in self._s)
         residual = np.clip(np.asarray(action, np.float32), -1.0, 1.0) * float(enabled)
-        self.residual_steps += int(bool(enabled))
         steer = float(np.clip(-0.8 * y - 1.0 * psi, -1.0, 1.0)) + 0.3 * float(residual[0])
         v = float(np.clip(1.0 + 0.5 * float(residual[1]), 0.2, 2.0))
         psi = psi + 0.2 * steer + 0.05 * float(self._rng.standard_normal())

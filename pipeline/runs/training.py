@@ -26,6 +26,29 @@ from pipeline.runs.directory import FAILURE, SUMMARY, read_json, write_json
 log = logging.getLogger("pipeline.train")  # the run's log lines keep the entry point's name
 
 
+def open_run(cfg: DictConfig, output_dir: Path) -> tuple[Path, DictConfig, dict]:
+    """The run directory, its config and its summary so far: a fresh one, or the run to resume
+    (its saved config, with ``minutes`` and ``batteries`` from the command line; the run's latest
+    deployment moves from ``deploy/`` to its own directory, as the new one takes ``deploy/``)."""
+    if not cfg.resume:
+        run_dir = output_dir
+        OmegaConf.save(cfg, run_dir / "config.yaml")
+        return run_dir, cfg, {}
+    run_dir = Path(cfg.resume).absolute()
+    if not (run_dir / "config.yaml").is_file():
+        raise ValueError(f"resume: {run_dir} is not a training run directory (no config.yaml)")
+    saved = OmegaConf.load(run_dir / "config.yaml")
+    saved.minutes, saved.batteries = cfg.minutes, cfg.batteries
+    saved.transfer_track = None  # a resumed run goes on on the track it is on
+    saved.references = saved.get("references", [])
+    summary = read_json(run_dir / SUMMARY) or {}
+    latest = next((d for d in summary.get("deployments", []) if d["dir"] == "deploy"), None)
+    if latest is not None and (run_dir / "deploy").is_dir():  # the new last deployment takes deploy/
+        latest["dir"] = stages.deploy_dir(latest["label"])
+        (run_dir / "deploy").rename(run_dir / latest["dir"])
+    return run_dir, saved, summary
+
+
 def learner_config(cfg: dict) -> LearnerConfig:
     """The learning side of a plain train config, with the observation size of its environment."""
     return LearnerConfig.from_run_config(cfg, obs_dim=rl_config(cfg).obs_size)
