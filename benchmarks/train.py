@@ -135,7 +135,7 @@ def run(env: str, seconds: float, mode: str, realtime: bool, loss_mode: str, env
     if env == DEFAULT_ENV and "cfg" not in env_kwargs:
         env_kwargs = {**env_kwargs, "cfg": train_cfg}  # the racing env drives the same config
     cfg = LearnerConfig.from_run_config(train_cfg, obs_dim=rl_config(train_cfg).obs_size, log_every_s=5.0,
-                                        save_buffer_every_s=0).replace(checkpoint_every_s=1e9)
+                                        ).replace(checkpoint_every_s=1e9)
     tmp = None
     if run_dir is None:
         tmp = tempfile.TemporaryDirectory(prefix="bench_train_")

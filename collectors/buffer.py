@@ -21,9 +21,8 @@
   (``loc``/``scale``/``action_log_prob``: policy outputs that random warm-up frames lack, and
   ``MultiStepTransform``'s ``torch.cat`` fails on mismatched keys).
   The transforms keep their state in the one process that writes (the acting worker).
-* Checkpoints: :func:`save_buffer` / :func:`load_buffer` (``rb.dumps`` / ``rb.loads``). Saving
-  to ``scratch_dir`` itself is zero-copy (the data already is there; only metadata -- length,
-  cursor, write count -- is written), any other path gets a full copy.
+* Resume, after a clean stop or a kill: :func:`recover_buffer` maps the storage files in place and
+  counts the rows written (TorchRL's ``dumps``/``loads`` metadata would be stale after a kill).
 """
 from __future__ import annotations
 
@@ -31,7 +30,7 @@ import warnings
 from pathlib import Path
 
 import torch
-from tensordict import LazyStackedTensorDict, TensorDictBase
+from tensordict import LazyStackedTensorDict, TensorDict, TensorDictBase
 from torchrl.data import LazyMemmapStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import RandomSampler
 from torchrl.envs import Compose, MultiStepTransform, Transform
@@ -122,7 +121,7 @@ def make_replay_buffer(size: int, scratch_dir: Path | str, write_transforms: lis
     """Uniform replay buffer over a shared on-disk memmap storage (see module doc).
 
     ``scratch_dir``: e.g. ``run_dir / "buffer"``; the memmap files go to ``scratch_dir/storage``.
-    ``existsok=True`` to reuse files already there (see :func:`load_buffer` for resuming).
+    ``existsok=True`` to reuse files already there (see :func:`recover_buffer` for resuming).
     """
     scratch_dir = Path(scratch_dir).absolute()
     scratch_dir.mkdir(parents=True, exist_ok=True)
@@ -149,30 +148,6 @@ def _ensure_attached(rb: ReplayBuffer) -> bool:
 
 def buffer_ready(rb: ReplayBuffer, min_frames: int) -> bool:
     return len(rb) >= min_frames and _ensure_attached(rb)
-
-
-def save_buffer(rb: ReplayBuffer, path: Path | str | None = None) -> Path:
-    """``rb.dumps(path)``; default path = the buffer's own scratch dir (zero-copy)."""
-    path = Path(path if path is not None else rb._scratch_dir).absolute()
-    if not _ensure_attached(rb):
-        raise RuntimeError("save_buffer: nothing was written to the buffer yet")
-    with warnings.catch_warnings():
-        # "last_cursor is None": only save *hooks* use it (none here); this process never wrote
-        warnings.filterwarnings("ignore", message="last_cursor is None")
-        rb.dumps(path)
-    return path
-
-
-def load_buffer(rb: ReplayBuffer, path: Path | str) -> ReplayBuffer:
-    """``rb.loads(path)`` into a buffer from :func:`make_replay_buffer` (before sharing it).
-
-    Loading from the buffer's own scratch dir maps the files in place (zero-copy resume).
-    """
-    rb.loads(Path(path).absolute())
-    ev = getattr(rb.storage, "_init_event", None)
-    if ev is not None and rb.storage.initialized:
-        ev.set()  # the storage exists now: other processes attach instead of initialising
-    return rb
 
 
 TRAIN_KEYS = ("observation", "action", ("next", "reward"), ("next", "observation"),
@@ -209,3 +184,49 @@ class UniformBatchSampler:
         n = len(self.rb.storage)
         idx = torch.randint(n, (self.batch_size,), generator=self.generator)
         return [self._ones if t is None else t[idx] for t in self._leaves]
+
+
+_TORN_ROWS = 8  # rows at the end of the written part that a kill can leave half written
+
+
+def recover_buffer(rb: ReplayBuffer, scratch_dir: Path | str) -> tuple[int, int]:
+    """Map the storage of a buffer whose writer may have died (a kill, a power cut) and count what
+    it holds: every row the acting process finished writing, whether or not the length was saved
+    since. Returns (rows kept, rows dropped).
+
+    TorchRL saves the length and the cursor only on ``dumps`` (here every few minutes and at a clean
+    exit), so after a kill its metadata is stale or missing while the memmap files hold every
+    transition written. Rows are written in order from row 0; a written row has
+    ``steps_to_next_obs >= 1`` (MultiStepTransform writes 1..n) and non-zero observations (a racing
+    observation is never all zeros: the look-ahead points lie ahead of the car), an unwritten one is
+    all zeros. A torn last write (some keys written, others not) is dropped and counted.
+    Written by hand: TorchRL has no recovery of a storage from its files alone.
+    """
+    storage_dir = Path(scratch_dir).absolute() / "storage"
+    if not (storage_dir / "meta.json").is_file():
+        return 0, 0  # nothing was ever written
+    data = TensorDict.load_memmap(storage_dir)
+    size = len(data)
+    steps = data.get("steps_to_next_obs").reshape(size, -1)[:, 0] > 0
+    invalid = torch.nonzero(~steps)
+    n = int(invalid[0]) if len(invalid) else size  # rows 0..n-1 have their n-step fields
+    # a torn write only touches the last rows: check every key there (not all 1M rows: 0.5 GB each)
+    lo, hi = max(n - _TORN_ROWS, 0), min(n + _TORN_ROWS, size)
+    rows = data[lo:hi]
+    obs = rows.get("observation").reshape(hi - lo, -1).abs().sum(-1) > 0
+    nxt = rows.get(("next", "observation")).reshape(hi - lo, -1).abs().sum(-1) > 0
+    window_steps = steps[lo:hi]
+    valid, written = window_steps & obs & nxt, window_steps | obs | nxt
+    bad = torch.nonzero(~valid[: n - lo])
+    kept = lo + int(bad[0]) if len(bad) else n
+    dropped = int(written[kept - lo:].sum())
+    storage = rb.storage
+    storage._storage = data
+    storage.initialized = True
+    ev = getattr(storage, "_init_event", None)
+    if ev is not None:
+        ev.set()  # the storage exists now: other processes attach instead of initialising
+    storage._len = kept
+    rb._writer._cursor = kept % storage.max_size  # a wrapped buffer (full) goes on from row 0
+    rb._writer._write_count = kept
+    return kept, dropped

@@ -13,10 +13,12 @@ from typing import Any, Mapping
 import torch
 from torchrl.envs import GymWrapper
 
+from collectors.shared_state import RunDirLock
 from rl_env.env import Curricula
 from rl_env.factory import make_rl_env
 
 log = logging.getLogger("collectors.env_factory")
+_RUN_DIR_HOLD = None  # the acting process's handle on its run directory (RunDirLock.join)
 
 
 def make_env(counters=None, *, cfg: Mapping[str, Any], seed: int = 0, run_dir: str | Path | None = None,
@@ -32,6 +34,8 @@ def make_env(counters=None, *, cfg: Mapping[str, Any], seed: int = 0, run_dir: s
     if run_dir is not None:
         run_dir = Path(run_dir)
         log_to(run_dir / "acting.log")
+        global _RUN_DIR_HOLD
+        _RUN_DIR_HOLD = RunDirLock.join(run_dir)  # a new run of this directory waits for this process
         events, curricula_file = run_dir / "events.csv", run_dir / "curricula.json"
         if curricula_file.is_file():
             curricula = Curricula.load(curricula_file)
@@ -45,14 +49,16 @@ def make_env(counters=None, *, cfg: Mapping[str, Any], seed: int = 0, run_dir: s
 
 
 def real_car_halt_reason(counters) -> str | None:
-    """Why a real car must stop now, or None: the run is stopping (budget spent, Ctrl-C, an error), or
-    the trainer died (the orchestrator disabled the agent). A simulated run drives on with the base
+    """Why a real car must stop now, or None: the run is stopping (budget spent, Ctrl-C, an error), its
+    main process died, or the trainer died (the orchestrator disabled the agent). A simulated run drives on with the base
     controller after a trainer death; a real car stops and the run ends (a person has to look)."""
     if counters.agent_enabled == 0:
         counters.request_stop()
         return "the training process died (agent disabled)"
     if counters.stop:
         return "the run is stopping"
+    if counters.main_gone:
+        return "the run's main process died"
     return None
 
 

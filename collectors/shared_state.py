@@ -46,10 +46,16 @@ from tensordict import TensorDict
 
 # int64 slots
 _ENV_STEPS, _UPDATES, _AGENT_ENABLED, _STOP, _BACKPRESSURE, _TRAIN_START, _TRAINER_BEAT_MS, _PUSHED_VERSION, \
-    _TRAIN_START_UPDATES, _N_I64 = range(10)
+    _TRAIN_START_UPDATES, _STEPS_AT_START, _MAIN_BEAT_MS, _N_I64 = range(12)
+
+MAIN_GONE_S = 5.0  # no beat of the main process this long: it died, its acting and training processes stop
 
 METRIC_NAMES = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy", "updates_per_s",
                 "sample_ms", "update_ms")
+
+
+class MainProcessGone(RuntimeError):
+    """The orchestrator of the run died (e.g. killed): a child process stops instead of running orphaned."""
 
 
 def _now_ms() -> int:
@@ -168,14 +174,32 @@ class SharedCounters:
         t0 = time.monotonic()
         while self.stop and time.monotonic() - t0 < self.timeout_s:
             time.sleep(10 * self.poll_s)
+        self.check_main()
         self.wait_for_trainer()
         self._i[_ENV_STEPS] += 1
         return int(self._i[_AGENT_ENABLED])
 
+    # -- the main process (orchestrator) -> its children ------------------------------------------
+    def main_beat(self) -> None:
+        """The orchestrator is alive (called every tick)."""
+        self._i[_MAIN_BEAT_MS] = _now_ms()
+
+    @property
+    def main_gone(self) -> bool:
+        """The orchestrator stopped beating (it was killed): its acting and training processes must stop
+        too, or they would drive and write into the run directory that a resumed run then uses."""
+        beat = int(self._i[_MAIN_BEAT_MS])
+        return beat != 0 and (_now_ms() - beat) / 1000.0 > MAIN_GONE_S
+
+    def check_main(self) -> None:
+        if self.main_gone:
+            raise MainProcessGone(f"the run's main process stopped beating {MAIN_GONE_S:.0f} s ago: it died")
+
     def actor_lead(self) -> float:
         start = int(self._i[_TRAIN_START])
-        if start < 0:  # warm-up: run freely up to warmup_steps, then wait for the trainer to start
-            return float(int(self._i[_ENV_STEPS]) - self.warmup_steps) if self.warmup_steps else float("-inf")
+        if start < 0:  # warm-up: run freely for warmup_steps (from this start on), then wait for the trainer
+            warm = int(self._i[_ENV_STEPS]) - int(self._i[_STEPS_AT_START])
+            return float(warm - self.warmup_steps) if self.warmup_steps else float("-inf")
         done = int(self._i[_UPDATES]) - int(self._i[_TRAIN_START_UPDATES])
         return (int(self._i[_ENV_STEPS]) - start) - done / self.utd
 
@@ -188,7 +212,7 @@ class SharedCounters:
         lead = self.actor_max_lead if max_lead is None else max_lead
         timeout = self.timeout_s if timeout is None else timeout
         t0 = None
-        while self.backpressure and not self.stop and self.actor_lead() > lead:
+        while self.backpressure and not self.stop and not self.main_gone and self.actor_lead() > lead:
             if t0 is None:
                 t0 = time.monotonic()
             elif time.monotonic() - t0 > timeout:
@@ -231,7 +255,7 @@ class SharedCounters:
         timeout = self.timeout_s if timeout is None else timeout
         t0 = time.monotonic()
         while self.backpressure and self.trainer_lead() > lead:
-            if self.stop or time.monotonic() - t0 > timeout:
+            if self.stop or self.main_gone or time.monotonic() - t0 > timeout:
                 return False
             self.trainer_beat()
             time.sleep(self.poll_s)
@@ -251,9 +275,12 @@ class SharedCounters:
                 "train_start": self.train_start, "agent_enabled": self.agent_enabled}
 
     def restore(self, snap: dict[str, int]) -> None:
-        """Resume counting from a checkpoint (call before starting the processes)."""
+        """Resume counting from a checkpoint (call before starting the processes); the warm-up of a
+        resumed run counts from here (its buffer may hold fewer transitions than the checkpoint's steps:
+        a kill before the buffer was written)."""
         self._i[_ENV_STEPS] = int(snap.get("env_steps", 0))
         self._i[_UPDATES] = int(snap.get("updates", 0))
+        self._i[_STEPS_AT_START] = int(snap.get("env_steps", 0))
 
     def __repr__(self) -> str:
         return (f"SharedCounters(env_steps={self.env_steps}, updates={self.updates}, "
@@ -301,3 +328,80 @@ class SharedWeights:
             if int(self._seq[0]) == s0:
                 return s0 // 2, out
         raise TimeoutError("SharedWeights.read: writer kept the seqlock busy")
+
+
+class RunDirBusy(RuntimeError):
+    """Another live process uses the run directory."""
+
+
+class RunDirLock:
+    """One run per run directory. The main process holds ``run.lock`` exclusively for its life (its
+    pid, start time and command in the file); its acting and training processes keep ``children.lock``
+    open. The ``flock`` dies with its process, even on SIGKILL, so a dead run's lock is simply taken
+    over; a new run also waits (briefly) until orphaned children of a killed main, which stop by
+    themselves (``SharedCounters.main_gone``), have let go of ``children.lock``.
+    Written by hand: neither TorchRL nor Hydra guards a directory against a second run.
+    """
+
+    MAIN, CHILDREN = "run.lock", "children.lock"
+
+    def __init__(self, run_dir: Path | str):
+        self.run_dir = Path(run_dir)
+        self._f = None
+
+    def acquire(self, children_wait_s: float = 3 * MAIN_GONE_S) -> "RunDirLock":
+        import fcntl
+        import json
+        import sys
+
+        path = self.run_dir / self.MAIN
+        try:
+            f = open(path, "a+")
+        except OSError as e:
+            raise RunDirBusy(f"cannot lock the run directory {self.run_dir}: {e.strerror}") from None
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "{}"
+            f.close()
+            info = json.loads(holder) if holder.startswith("{") else {}
+            raise RunDirBusy(f"the run directory {self.run_dir} is in use by pid {info.get('pid', '?')} "
+                             f"({info.get('command', 'another run')}, since {info.get('started', '?')})") from None
+        deadline = time.monotonic() + children_wait_s
+        while (pids := self.children_pids()) and time.monotonic() < deadline:
+            time.sleep(0.2)  # orphans of a killed main stop within MAIN_GONE_S
+        if pids:
+            f.close()
+            raise RunDirBusy(f"the run directory {self.run_dir} is still used by process(es) {pids} of an "
+                             "earlier run (orphaned acting or training process): stop them first")
+        f.seek(0)
+        f.truncate()
+        f.write(json.dumps({"pid": os.getpid(), "started": time.strftime("%Y-%m-%d %H:%M:%S"),
+                            "command": " ".join(sys.argv)}))
+        f.flush()
+        self._f = f
+        return self
+
+    def release(self) -> None:
+        if self._f is not None:
+            self._f.close()  # closing releases the flock
+            self._f = None
+
+    def children_pids(self) -> list[int]:
+        """Live processes that hold the children's lock of this run directory (from /proc)."""
+        target = str((self.run_dir / self.CHILDREN).absolute())
+        pids = []
+        for fd_dir in Path("/proc").glob("[0-9]*/fd"):
+            try:
+                if any(os.readlink(fd) == target for fd in fd_dir.iterdir()):
+                    pids.append(int(fd_dir.parent.name))
+            except OSError:  # the process ended meanwhile, or is not ours to look at
+                continue
+        return [p for p in pids if p != os.getpid()]
+
+    @classmethod
+    def join(cls, run_dir: Path | str):
+        """In an acting or training process: keep ``children.lock`` open for the life of the process,
+        so that a new run sees it (``children_pids``) until it has ended."""
+        return open(Path(run_dir) / cls.CHILDREN, "a+")  # keep the reference: open while it lives

@@ -20,17 +20,25 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import sys
+import time
 from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.errors import HydraException
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
+from envs.tracks import TrackFileError
+from envs.world import ConfigError
 from pipeline.reporting.tables import format_table
 from pipeline.runs.config import baseline_config, policy_name
 from pipeline.runs.directory import read_events, write_failure
 from pipeline.runs.figures import plot_training
 from pipeline.runs.training import open_run, run
+from pipeline.runs.validate import validate_train_config
 
 log = logging.getLogger("pipeline.train")
 
@@ -71,13 +79,68 @@ def start_processes_as_a_plain_run() -> None:
         multiprocessing.set_start_method("spawn", force=True)
 
 
+# errors of the input (config, files, command line): one line on stderr, exit status 2, no traceback
+INPUT_ERRORS = (ConfigError, TrackFileError, ValueError, FileNotFoundError, HydraException, OmegaConfBaseException)
+STARTED = time.time()  # before Hydra creates the run directory: what main may remove is younger
+HYDRA_FILES = {"config.yaml", "hydra.yaml", "overrides.yaml"}
+
+
+def one_line(e: BaseException) -> str:
+    """An exception's message on one line (Hydra's and OmegaConf's run over several)."""
+    lines = [ln.strip() for ln in str(e).splitlines()]
+    if "Config search path:" in lines:  # Hydra's missing-config message ends with its search path
+        lines = lines[:lines.index("Config search path:")]
+    return " ".join(ln for ln in lines if ln) or type(e).__name__
+
+
+def input_error(e: BaseException) -> None:
+    """Report a bad input the way a command does, and exit with status 2."""
+    print(f"pipeline.train: {one_line(e)}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def remove_unused_run_dir(run_dir: Path) -> None:
+    """Remove the directory Hydra created for this run when the run never started: only Hydra's own
+    files in it (``.hydra/`` and an empty log), none older than this process."""
+    try:
+        entries = list(run_dir.iterdir())
+        hydra_dir = run_dir / ".hydra"
+        log_files = [p for p in entries if p.suffix == ".log" and p.is_file()]
+        hydra_files = list(hydra_dir.iterdir()) if hydra_dir.is_dir() else []
+        if (any(p not in (hydra_dir, *log_files) for p in entries) or any(p.stat().st_size for p in log_files)
+                or any(p.name not in HYDRA_FILES or not p.is_file() for p in hydra_files)
+                or any(p.stat().st_mtime < STARTED - 1.0 for p in [run_dir, *log_files, *hydra_files])):
+            return
+        for p in hydra_files + log_files:
+            p.unlink()
+        if hydra_dir.is_dir():
+            hydra_dir.rmdir()
+        run_dir.rmdir()
+    except OSError:
+        pass  # leave it: removing it is a courtesy, not part of the run
+
+
 @hydra.main(config_path="../conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     start_processes_as_a_plain_run()
-    run_dir = Path(HydraConfig.get().runtime.output_dir).absolute()
+    hydra_cfg = HydraConfig.get()
+    run_dir = Path(hydra_cfg.runtime.output_dir).absolute()
+    sweep = hydra_cfg.mode == RunMode.MULTIRUN  # a sweep's job: failure.json, and the sweep goes on
+    started = False
     try:
+        if not cfg.resume:  # a resumed run takes its saved config (pipeline.runs.training.open_run)
+            validate_train_config(OmegaConf.to_container(cfg, resolve=True))
         run_dir, cfg, summary = open_run(cfg, run_dir)
+        started = True
         summary = run(cfg, run_dir, summary)
+    except INPUT_ERRORS as e:
+        if sweep or started:  # the record pipeline.report lists
+            log.error("run failed: %s (recorded in %s)", one_line(e), write_failure(run_dir, e))
+        if sweep:
+            raise
+        if not started:  # nothing ran: no run directory is left behind
+            remove_unused_run_dir(run_dir)
+        input_error(e)
     except Exception as e:
         # Hydra's multirun goes on with the other runs and fails the sweep at its end; the record
         # here is what pipeline.report lists

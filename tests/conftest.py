@@ -16,3 +16,8 @@ def turbo():
 def c_track(turbo):
     return load_track("c_track", tires=turbo)
 
+
+
+@pytest.fixture(scope="session")
+def y_track(turbo):
+    return load_track("y_track", tires=turbo)

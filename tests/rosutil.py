@@ -69,31 +69,47 @@ class DriveRecorder:
 
 
 class FakeEstimator:
-    """Publishes odometry at ``rate_hz`` (a car driving straight at 1 m/s) until paused; NaN on request."""
+    """Publishes odometry at ``rate_hz`` (a car driving straight at 1 m/s) until paused; NaN on request.
 
-    def __init__(self, domain_id: int, topic: str = "/car_state/odom", rate_hz: float = 50.0):
+    Faults to inject: ``frame`` (the odometry's ``header.frame_id``), ``stamp_offset`` [s] added to
+    every stamp (negative: the stamps jump back), ``nan``, ``paused``. With ``scan_frame``, a small
+    LaserScan in that frame goes out with every odometry message (``scan_frame`` may be changed later).
+    """
+
+    def __init__(self, domain_id: int, topic: str = "/car_state/odom", rate_hz: float = 50.0,
+                 scan_frame: str | None = None, scan_topic: str = "/scan"):
         from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import LaserScan
 
         from envs.ros.config import qos_profile
         from envs.ros.runtime import NodeThread
 
         self.paused = False
         self.nan = False
+        self.frame = "map"
+        self.stamp_offset = 0.0
+        self.scan_frame = scan_frame
         self.last_publish = 0.0
         self._ros = NodeThread("fake_estimator", domain_id=domain_id)
-        self._pub = self._ros.node.create_publisher(Odometry, topic, qos_profile({"reliability": "reliable",
-                                                                                   "depth": 10}))
+        reliable = qos_profile({"reliability": "reliable", "depth": 10})
+        self._pub = self._ros.node.create_publisher(Odometry, topic, reliable)
+        self._scan_pub = self._ros.node.create_publisher(LaserScan, scan_topic, reliable) if scan_frame else None
         self._ros.node.create_timer(1.0 / rate_hz, self._tick)
 
     def _tick(self) -> None:
-        from envs.car import CarState
-        from envs.ros.messages import state_to_odom
+        import numpy as np
+
+        from envs.car import CarState, Scan
+        from envs.ros.messages import scan_to_msg, state_to_odom
 
         if self.paused:
             return
-        t = self._ros.seconds()
+        t = self._ros.seconds() + self.stamp_offset
         x = math.nan if self.nan else 0.0
-        self._pub.publish(state_to_odom(CarState(t, x, 0.0, 0.0, 1.0, 0.0, 0.0), t, "map", "base_link"))
+        self._pub.publish(state_to_odom(CarState(t, x, 0.0, 0.0, 1.0, 0.0, 0.0), t, self.frame, "base_link"))
+        if self._scan_pub is not None:
+            scan = Scan(t, np.full(8, 5.0), -math.pi / 2, math.pi / 7)
+            self._scan_pub.publish(scan_to_msg(scan, t, self.scan_frame, 0.1, 10.0, 50.0))
         self.last_publish = time.monotonic()
 
     def close(self) -> None:

@@ -135,25 +135,49 @@ def test_write_chain_order_holdback_and_nstep(tmp_path):
     assert h._inv_call(td[:2]) is None and h._inv_call(td[2:5]).shape[0] == 3
 
 
-def test_buffer_save_load_roundtrip(tmp_path):
-    from collectors.buffer import load_buffer, make_replay_buffer, make_write_transforms, save_buffer
+def _write_and_die(buffer_dir) -> None:
+    """In a child process: write a trajectory into the buffer, then die by SIGKILL (no clean exit)."""
+    import os
+    import signal
 
-    rb = make_replay_buffer(50, tmp_path / "a", make_write_transforms())
-    _write_one_by_one(rb, _trajectory(list(range(20)), terminal_at=(9,)))
-    n = len(rb)
-    assert n == 15
-    ref = rb[:].clone()
-    save_buffer(rb, tmp_path / "ckpt")                    # full copy elsewhere
-    save_buffer(rb)                                       # zero-copy into its own dir
-    for src, existsok in ((tmp_path / "ckpt", False), (tmp_path / "a", True)):
-        rb2 = make_replay_buffer(50, tmp_path / ("b" if not existsok else "a"),
-                                 make_write_transforms(), existsok=existsok)
-        load_buffer(rb2, src)
-        assert len(rb2) == n and rb2.write_count == rb.write_count
-        got = rb2[:]
-        for k in ref.keys(True, True):
-            assert torch.equal(got[k], ref[k]), k
-        assert rb2.sample(8)["observation"].shape == (8, OBS_DIM)
+    from collectors.buffer import make_replay_buffer, make_write_transforms
+
+    rb = make_replay_buffer(50, buffer_dir, make_write_transforms())
+    _write_one_by_one(rb, _trajectory(list(range(20)), terminal_at=(9,), t0=1))
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def test_a_killed_writers_transitions_are_recovered_in_place(tmp_path):
+    """The acting process is killed after writing: a resumed buffer holds every transition it wrote
+    (all but those held back by the write transforms), bit for bit, and goes on writing after them;
+    a half-written last row is dropped and counted."""
+    import multiprocessing
+
+    from collectors.buffer import make_replay_buffer, make_write_transforms, recover_buffer
+
+    # observations start at t0=1: a real observation is never all zeros (the points ahead of the car)
+    ref = make_replay_buffer(50, tmp_path / "ref", make_write_transforms())
+    _write_one_by_one(ref, _trajectory(list(range(20)), terminal_at=(9,), t0=1))
+    assert len(ref) == 15
+    child = multiprocessing.get_context("spawn").Process(target=_write_and_die, args=(tmp_path / "a",))
+    child.start()
+    child.join(60)
+    assert child.exitcode == -9
+    rb = make_replay_buffer(50, tmp_path / "a", make_write_transforms(), existsok=True)
+    assert recover_buffer(rb, tmp_path / "a") == (15, 0)
+    assert len(rb) == 15 and rb.write_count == 15
+    got, want = rb[:], ref[:]
+    for k in want.keys(True, True):
+        assert torch.equal(got[k], want[k]), k
+    assert rb.sample(8)["observation"].shape == (8, OBS_DIM)
+    _write_one_by_one(rb, _trajectory(list(range(10)), t0=30))  # goes on after the recovered rows
+    assert len(rb) == 15 + 5 and torch.equal(rb[:15]["observation"], want["observation"])
+    assert rb[15]["observation"][0] == 30.0
+    # a torn write: the last row's observation never reached the file
+    rb.storage._storage["observation"][19] = 0.0
+    again = make_replay_buffer(50, tmp_path / "a", make_write_transforms(), existsok=True)
+    assert recover_buffer(again, tmp_path / "a") == (19, 1)
+    assert recover_buffer(make_replay_buffer(50, tmp_path / "empty", make_write_transforms()), tmp_path / "empty") == (0, 0)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -289,7 +313,7 @@ def async_run(tmp_path_factory):
 
     run_dir = tmp_path_factory.mktemp("async_run")
     cfg = _learner_cfg(["sac.buffer_size=20000", "sac.warmup_frames=256"], metrics_every_updates=20,
-                       publish_every_updates=4, log_every_s=1e9, save_buffer_every_s=0)
+                       publish_every_updates=4, log_every_s=1e9)
     probe = _Probe()
     t0 = time.monotonic()
     summary = run_async(make_toy_env, run_dir, cfg=cfg, max_wall_s=40.0, on_tick=probe)
@@ -328,7 +352,7 @@ def test_trainer_exception_reported_with_traceback(tmp_path):
 
     # sac.update is checked by SACUpdater, which the trainer process builds: it raises there
     cfg = _learner_cfg(["sac.buffer_size=5000", "sac.update=no-such-mode"], log_every_s=1e9,
-                       save_buffer_every_s=0)
+                       )
     seen = {}
 
     def tick(st):

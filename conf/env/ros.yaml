@@ -20,12 +20,15 @@ ros:
     odom: {reliability: best_effort, depth: 5}   # best effort matches reliable and best-effort publishers
     scan: sensor_data
     drive: {reliability: reliable, depth: 10}
-  map_frame: map
+  map_frame: map             # odometry header.frame_id must be this (the track files' frame); "": accept any
+  scan_frame: ""             # LaserScan header.frame_id must be this (e.g. laser); "": accept any
   base_frame: base_link
   twist_frame: child          # child: twist in the car frame (REP 105); parent: in the map frame
   rear_axle_offset: null      # pose point -> rear axle [m]; null: vehicle.l_r (pose at the CG); 0 for a base_link at the rear axle
   stale_odom_s: 0.1           # older (or NaN/inf) odometry: stop, episode truncated
   command_timeout_s: 0.2      # no command from the control loop this long: stop
   guard_timeout_s: 0.4        # pipeline.ros_run's guard: no command on the drive topic this long (driving process dead?): stop
-  wait_for_data_s: 10.0       # at start and after a fault: wait this long for fresh odometry
+  wait_for_data_s: 10.0       # at start (no odometry seen yet): wait this long for fresh odometry
+  reconnect_timeout_s: 300.0  # after a fault (car silent: battery swap, 30-120 s): wait this long, same battery; null: forever
+  clock_jump_tolerance_s: 0.05  # odometry stamp or clock (/clock with use_sim_time) going back by more: fault, stop
   wait_for_scan: true

@@ -72,14 +72,17 @@ class RosConfig:
     use_sim_time: bool = False  # True: follow /clock (a ROS simulator's time) instead of the wall clock
     topics: Topics = field(default_factory=Topics)
     qos: dict[str, Any] = field(default_factory=_default_qos)
-    map_frame: str = "map"  # frame of the odometry pose = the frame of the track files
+    map_frame: str = "map"  # frame of the odometry pose = the frame of the track files; other frames fault ("": any)
+    scan_frame: str = ""  # the LiDAR's frame: scans in another frame fault ("": any)
     base_frame: str = "base_link"  # the car's frame (odometry child frame, drive command frame)
     twist_frame: str = "child"  # odometry twist in the car frame (REP 105), or "parent": in the map frame
     rear_axle_offset: float | None = None  # pose reference point -> rear axle [m]; None: vehicle.l_r (CG pose)
     stale_odom_s: float = 0.1  # older odometry stops the car and truncates the episode
     command_timeout_s: float = 0.2  # no command from the control loop this long: the car is stopped
     guard_timeout_s: float = 0.4  # the runner's guard: no command on the drive topic this long, stop
-    wait_for_data_s: float = 10.0  # at start and after a fault: how long to wait for fresh odometry
+    wait_for_data_s: float = 10.0  # at start (no odometry yet): how long to wait for fresh odometry
+    reconnect_timeout_s: float | None = 300.0  # after a fault (the car silent: a battery swap): how long; None: forever
+    clock_jump_tolerance_s: float = 0.05  # an odometry stamp or the clock going back by more: fault
     wait_for_scan: bool = True  # ... and for a first scan (scan-based controllers need one)
 
     def __post_init__(self):
@@ -87,9 +90,13 @@ class RosConfig:
             validate_qos(name, self.qos.get(name))
         if self.twist_frame not in TWIST_FRAMES:
             raise ValueError(f"ros.twist_frame: {self.twist_frame!r} is not one of {TWIST_FRAMES}")
-        for name in ("stale_odom_s", "command_timeout_s", "guard_timeout_s", "wait_for_data_s"):
+        for name in ("stale_odom_s", "command_timeout_s", "guard_timeout_s", "wait_for_data_s",
+                     "clock_jump_tolerance_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ros.{name} must be positive, got {getattr(self, name)!r}")
+        if self.reconnect_timeout_s is not None and not self.reconnect_timeout_s > 0:
+            raise ValueError(f"ros.reconnect_timeout_s must be positive or null (wait forever), "
+                             f"got {self.reconnect_timeout_s!r}")
 
     @classmethod
     def from_mapping(cls, m: Mapping[str, Any] | None) -> "RosConfig":

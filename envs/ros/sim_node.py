@@ -2,17 +2,21 @@
 
     python -m envs.ros.sim_node                          # C-track, Turbo tires, topics of conf/env/ros.yaml
     python -m envs.ros.sim_node track=y_track clock=true rate=2   # publish /clock, twice real time
+    kill -USR1 <pid>                                     # a battery swap: silent until the next SIGUSR1
 
 Publishes the simulated car's state estimate as ``nav_msgs/Odometry`` and its LiDAR as
 ``sensor_msgs/LaserScan``, and applies ``ackermann_msgs/AckermannDriveStamped`` commands (through
 the simulator's actuation delay and servo lag). It runs on the wall clock (or, with ``clock=true``,
 publishes its own time on ``/clock`` at ``rate`` times the wall clock). With it the whole
 on-board system runs over real DDS on one machine: ``python -m pipeline.ros_run`` in another shell.
+SIGUSR1 toggles :attr:`SimBridge.silent`: the simulated car goes on (applying the commands it gets,
+e.g. the stop) but publishes no odometry and no scans, as a car during a battery swap.
 """
 from __future__ import annotations
 
 import json
 import logging
+import signal
 import threading
 import time
 from pathlib import Path
@@ -58,6 +62,12 @@ class SimBridge:
         node.create_subscription(AckermannDriveStamped, cfg.topics.drive, self._on_drive, qos_profile(cfg.qos["drive"]))
         self.t_base = 0.0 if publish_clock else self._ros.seconds()  # ROS time of simulation time 0
         self.stats = {"odom": 0, "scan": 0, "commands": 0, "rejected": 0, "command_latency_s": []}
+        self.silent = False  # True: no odometry or scans (a battery swap), the simulation goes on
+
+    def toggle_silence(self, *_) -> None:
+        """Signal handler (SIGUSR1): start or end a silence."""
+        self.silent = not self.silent
+        log.warning("sim node: %s", "silent (no odometry, no scans)" if self.silent else "publishing again")
 
     def _on_drive(self, msg) -> None:
         latency = self._ros.seconds() - self._msgs.seconds(msg.header.stamp) if self._clock_pub is None else None
@@ -79,16 +89,19 @@ class SimBridge:
             st = self.car.state() if publish_odom else None
             scan = self.car.scan() if publish_scan else None
         stamp = self.t_base + t
+        if self.silent:
+            st = scan = None
         if self._clock_pub is not None:
             msg = self._clock_msg()
             msg.clock = self._msgs.to_time(stamp)
             self._clock_pub.publish(msg)
         if st is not None:
-            self._odom_pub.publish(self._msgs.state_to_odom(st, stamp, self.cfg.map_frame, self.cfg.base_frame))
+            self._odom_pub.publish(self._msgs.state_to_odom(st, stamp, self.cfg.map_frame or "map", self.cfg.base_frame))
             self.stats["odom"] += 1
         if scan is not None:
             lid = self.car.lidar.cfg
-            self._scan_pub.publish(self._msgs.scan_to_msg(scan, stamp, "laser", lid.min_range, lid.max_range,
+            frame = self.cfg.scan_frame or "laser"
+            self._scan_pub.publish(self._msgs.scan_to_msg(scan, stamp, frame, lid.min_range, lid.max_range,
                                                           1.0 / self.scan_period))
             self.stats["scan"] += 1
 
@@ -135,6 +148,7 @@ def main(cfg: DictConfig) -> None:
     car = make_car({**c["env"], "name": "sim"}, track, tires, seed=c["seed"])
     bridge = SimBridge(car, RosConfig.from_mapping(c["env"].get("ros")), c["odom_rate_hz"], c["scan_rate_hz"],
                        c["clock"], c["rate"])
+    signal.signal(signal.SIGUSR1, bridge.toggle_silence)
     log.info("sim node: %s, %s tires; odometry %s, scan %s, commands %s", track.name, tires.name,
              bridge.cfg.topics.odom, bridge.cfg.topics.scan, bridge.cfg.topics.drive)
     try:

@@ -21,12 +21,21 @@ CENTERLINE_COLUMNS = ("x_m", "y_m", "w_tr_right_m", "w_tr_left_m")
 RACELINE_COLUMNS = ("s_m", "x_m", "y_m", "psi_rad", "kappa_radpm", "vx_mps", "ax_mps2")
 
 
-def _read_table(path: Path, sep: str, columns: tuple[str, ...], what: str) -> np.ndarray:
+def _read_table(path: Path, sep: str, columns: tuple[str, ...], what: str) -> tuple[np.ndarray, list[int]]:
+    """The numeric rows of a track file and their line numbers; every problem is one line naming the file."""
     path = Path(path)
+    if path.is_dir():
+        raise TrackFileError(f"{what} file not found: {path} is a directory")
     if not path.is_file():
         raise TrackFileError(f"{what} file not found: {path}")
-    rows = []
-    for lineno, raw in enumerate(path.read_text().splitlines(), start=1):
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise TrackFileError(f"{path}: not a text file ({what} files are CSV)") from None
+    except OSError as e:
+        raise TrackFileError(f"{path}: cannot read the {what} file ({e.strerror})") from None
+    rows, lines = [], []
+    for lineno, raw in enumerate(text.splitlines(), start=1):
         line = raw.strip()
         if not line or line.startswith("#"):
             continue
@@ -39,21 +48,40 @@ def _read_table(path: Path, sep: str, columns: tuple[str, ...], what: str) -> np
         try:
             values = [float(f) for f in fields]
         except ValueError:
-            raise TrackFileError(f"{path}:{lineno}: non-numeric value in {raw!r}") from None
+            hint = " (a header line must start with '#')" if not rows else ""
+            raise TrackFileError(f"{path}:{lineno}: non-numeric value in {raw!r}{hint}") from None
         if not np.all(np.isfinite(values)):
             raise TrackFileError(f"{path}:{lineno}: non-finite value in {raw!r}")
         rows.append(values)
+        lines.append(lineno)
+    if not rows:
+        raise TrackFileError(f"{path}: no {what} points (the file is empty or has only '#' comment lines; "
+                             f"expected rows {', '.join(columns)})")
     if len(rows) < 4:
         raise TrackFileError(f"{path}: {what} needs at least 4 points, found {len(rows)}")
-    return np.asarray(rows, dtype=float)
+    return np.asarray(rows, dtype=float), lines
+
+
+def _check_points(path: Path, xy: np.ndarray, lines: list[int], what: str) -> None:
+    """Consecutive points must differ (a spline through them needs a direction)."""
+    steps = np.hypot(*np.diff(xy, axis=0).T)
+    if np.all(steps < 1e-9):
+        raise TrackFileError(f"{path}: all {len(xy)} {what} points are the same point ({xy[0, 0]:g}, {xy[0, 1]:g})")
+    rep = np.nonzero(steps < 1e-9)[0]
+    if len(rep):
+        i = int(rep[0]) + 1
+        raise TrackFileError(f"{path}:{lines[i]}: {what} point ({xy[i, 0]:g}, {xy[i, 1]:g}) repeats the one before it "
+                             "(consecutive points must differ)")
 
 
 def read_centerline(path: str | Path) -> np.ndarray:
     """Return an (N, 4) array x, y, w_right, w_left; widths must be positive."""
-    data = _read_table(Path(path), ",", CENTERLINE_COLUMNS, "centreline")
+    data, lines = _read_table(Path(path), ",", CENTERLINE_COLUMNS, "centreline")
     bad = np.nonzero(np.any(data[:, 2:] <= 0.0, axis=1))[0]
     if len(bad):
-        raise TrackFileError(f"{path}: track widths must be > 0 (first bad point: row {bad[0]} = {data[bad[0]].tolist()})")
+        raise TrackFileError(f"{path}:{lines[bad[0]]}: track widths must be > 0 (first bad point: row {bad[0]} = "
+                             f"{data[bad[0]].tolist()})")
+    _check_points(Path(path), data[:, :2], lines, "centreline")
     return data
 
 
@@ -73,11 +101,20 @@ class RacelineData:
 
 
 def read_raceline(path: str | Path) -> RacelineData:
-    data = _read_table(Path(path), ";", RACELINE_COLUMNS, "raceline")
-    if np.any(np.diff(data[:, 0]) <= 0):
-        raise TrackFileError(f"{path}: s_m must increase strictly along the raceline")
+    """The raceline's points (a closed loop like the centreline: last point not repeated, or repeated exactly)."""
+    data, lines = _read_table(Path(path), ";", RACELINE_COLUMNS, "raceline")
+    back = np.nonzero(np.diff(data[:, 0]) <= 0)[0]
+    if len(back):
+        raise TrackFileError(f"{path}:{lines[back[0] + 1]}: s_m must increase strictly along the raceline")
     if np.any(data[:, 5] < 0):
-        raise TrackFileError(f"{path}: vx_mps must be >= 0")
+        raise TrackFileError(f"{path}:{lines[int(np.argmax(data[:, 5] < 0))]}: vx_mps must be >= 0")
+    xy = data[:, 1:3]
+    _check_points(Path(path), xy, lines, "raceline")
+    steps = np.hypot(*np.diff(xy, axis=0).T)
+    gap = float(np.hypot(*(xy[-1] - xy[0])))
+    if gap > 5.0 * float(np.median(steps)):
+        raise TrackFileError(f"{path}: the raceline does not close: last point is {gap:.2f} m from the first "
+                             f"(median point spacing {np.median(steps):.2f} m); it must be a closed loop around the track")
     return RacelineData(*data.T.copy())
 
 

@@ -167,4 +167,18 @@ def load_track(name: str = "c_track", centerline: str | Path | None = None, race
         a_lat = tires.a_lat_max if tires is not None else 6.0
         rl = generate_raceline(_check_closed(table, str(centerline)), VelocityLimits(a_lat_max=a_lat, margin=planning_margin),
                                margin=raceline_margin)
-    return Track(name, table, rl, source=str(centerline))
+    track = Track(name, table, rl, source=str(centerline))
+    if raceline is not None:
+        _check_inside(track, rl, raceline)
+    return track
+
+
+def _check_inside(track: Track, rl: RacelineData, path: str | Path) -> None:
+    """A raceline file's points must lie on the track (a raceline of another track, or shifted, would
+    start every lap with a boundary violation)."""
+    outside = [i for i, (x, y) in enumerate(rl.xy) if not track.contains(x, y)]
+    if outside:
+        i = outside[0]
+        raise TrackFileError(f"{path}: {len(outside)} of {len(rl.x)} raceline points lie outside the track of "
+                             f"{track.source} (first: point {i} at x={rl.x[i]:.2f}, y={rl.y[i]:.2f}); "
+                             "is it the raceline of this track?")

@@ -1,7 +1,10 @@
 """The trainer's checkpoint: actor, critics, targets and entropy coefficient (the loss's state),
-optimizer, counters and config, written atomically (a reader never sees half a file)."""
+optimizer, counters and config. Written to a temporary file, synced, then renamed into place with
+the one before kept as ``checkpoint.prev.pt``: a write interrupted at any byte (a kill, a full disk)
+leaves a readable checkpoint, which :func:`read_checkpoint` falls back to."""
 from __future__ import annotations
 
+import logging
 import os
 import time
 from pathlib import Path
@@ -9,6 +12,8 @@ from pathlib import Path
 import torch
 
 from collectors.shared_state import SharedCounters
+
+log = logging.getLogger("pipeline.learner")
 
 CHECKPOINT_NAME = "checkpoint.pt"  # latest trainer checkpoint: run_dir / CHECKPOINT_NAME
 
@@ -29,13 +34,48 @@ def save_checkpoint(path: Path, actor, loss, updater, counters: SharedCounters |
         **(extra or {}),
     }
     tmp = path.with_suffix(".tmp")
-    torch.save(state, tmp)
+    with open(tmp, "wb") as f:
+        torch.save(state, f)
+        f.flush()
+        os.fsync(f.fileno())
+    if path.is_file():
+        os.replace(path, previous(path))  # a kill between the two renames leaves the previous one
     os.replace(tmp, path)
     return path
 
 
+def previous(path: Path) -> Path:
+    """Where the checkpoint before the latest is kept: ``checkpoint.prev.pt``."""
+    return path.with_suffix(".prev" + path.suffix)
+
+
+class CheckpointError(RuntimeError):
+    """Neither the checkpoint nor the one before it can be read."""
+
+
+def read_checkpoint(path: Path) -> dict:
+    """The latest readable checkpoint: ``path``, or the one before it if ``path`` is missing, cut
+    short or corrupt (a write interrupted by a kill or a full disk), with a warning saying so."""
+    path = Path(path)
+    errors = []
+    for candidate in (path, previous(path)):
+        if not candidate.is_file():
+            errors.append(f"{candidate.name}: missing")
+            continue
+        try:
+            state = torch.load(candidate, map_location="cpu", weights_only=False)
+        except Exception as e:  # noqa: BLE001 - any unreadable file: EOFError, RuntimeError, UnpicklingError
+            errors.append(f"{candidate.name}: {type(e).__name__}: {e}".split("\n")[0])
+            continue
+        if candidate != path:
+            log.warning("checkpoint %s is unreadable (%s): using the previous one, %s", path, errors[0], candidate.name)
+        return state
+    raise CheckpointError(f"no readable checkpoint in {path.parent}: " + "; ".join(errors))
+
+
 def load_checkpoint(path: Path, actor=None, loss=None, updater=None) -> dict:
-    state = torch.load(Path(path), map_location="cpu", weights_only=False)
+    """Load the latest readable checkpoint (see :func:`read_checkpoint`) into the given modules."""
+    state = read_checkpoint(path)
     if loss is not None:
         loss.load_state_dict(state["loss"])
         loss.refresh_param_cache()

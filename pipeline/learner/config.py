@@ -52,7 +52,6 @@ class LearnerConfig:
     wait_timeout_s: float = 60.0        # a dead trainer is detected by the orchestrator, which lifts back-pressure
     trainer_hang_s: float = 120.0       # no trainer heartbeat this long -> treated as dead
     metrics_every_updates: int = 100
-    save_buffer_every_s: float = 300.0  # buffer metadata (len/cursor) for crash recovery; 0: off
     log_every_s: float = 10.0
     trainer_join_s: float = 30.0
 

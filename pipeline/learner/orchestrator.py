@@ -33,7 +33,7 @@ from typing import Any, Callable
 import torch
 
 from collectors.acting import ActingProcessDied, check_collector, make_collector, push_weights, stop_collector
-from collectors.buffer import load_buffer, make_replay_buffer, make_write_transforms, save_buffer
+from collectors.buffer import make_replay_buffer, make_write_transforms, recover_buffer
 from collectors.shared_state import SharedCounters, SharedWeights
 from losses.networks import make_actor_critic
 from pipeline.learner.checkpoint import CHECKPOINT_NAME, load_checkpoint
@@ -96,7 +96,7 @@ def rates(samples) -> dict:
 def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
               env_kwargs: dict | None = None, total_env_steps: int | None = None,
               max_wall_s: float | None = None, write_transforms: list | None = None,
-              resume_from: Path | None = None, resume_buffer: bool = False,
+              resume_from: Path | None = None, resume_buffer: bool = False, lock_dir: Path | None = None,
               on_tick: Callable[[RunState], None] | None = None) -> dict:
     """Acting process + training process until ``total_env_steps`` or ``max_wall_s``.
 
@@ -105,7 +105,9 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
     ``agent_enabled``, and the step count that the budget and the sync schedule use.
     ``write_transforms``: the buffer's write chain (default ``make_write_transforms()`` = HDRA
     placeholder + MultiStepTransform(3, 0.96)). ``resume_from``: a trainer checkpoint (actor,
-    critics, optimizers, counters); ``resume_buffer``: map ``run_dir/buffer`` in place.
+    critics, optimizers, counters); ``resume_buffer``: map ``run_dir/buffer`` in place, with every
+    transition written before (``collectors.buffer.recover_buffer``); ``lock_dir``: the run directory
+    the trainer holds (``collectors.shared_state.RunDirLock``).
     ``on_tick(state)``: called every orchestrator tick (~10 ms) with a :class:`RunState`
     (e.g. ``state.counters.request_checkpoint()``, ``state.counters.request_stop()``).
     Returns a summary dict (counts, rates, trainer death report, paths), also written to
@@ -126,12 +128,11 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
         write_transforms = make_write_transforms(n_steps=cfg.algo.n_step, gamma=cfg.sac.gamma)
     rb = make_replay_buffer(cfg.sac.buffer_size, run_dir / "buffer", write_transforms,
                             batch_size=cfg.sac.batch_size, existsok=resume_buffer)
+    recovered = dropped = 0
     if resume_buffer:
-        if (run_dir / "buffer" / "buffer_metadata.json").is_file():
-            load_buffer(rb, run_dir / "buffer")
-            log.info("run_async: resumed the buffer in place (%d frames)", len(rb))
-        else:
-            log.warning("run_async: no saved buffer in %s, starting empty", run_dir / "buffer")
+        recovered, dropped = recover_buffer(rb, run_dir / "buffer")
+        log.info("run_async: the buffer goes on in place with %d transitions%s", recovered,
+                 f"; {dropped} half-written by a killed process dropped" if dropped else "")
     actor, _ = make_actor_critic(cfg.obs_dim, cfg.act_dim, cfg.sac.hidden, cfg.sac.activation)
     if resume_from is not None:
         st = load_checkpoint(resume_from, actor=actor)
@@ -144,7 +145,7 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
 
     collector = make_collector(env_factory, actor, rb, counters=counters, env_kwargs=env_kwargs)
     try:
-        trainer = start_trainer(rb, counters, weights, cfg, run_dir, resume_from)
+        trainer = start_trainer(rb, counters, weights, cfg, run_dir, resume_from, lock_dir)
         collector.start()
     except BaseException:
         counters.request_stop()
@@ -158,12 +159,12 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
     next_sync_step = counters.env_steps + cfg.algo.sync_every_steps
     next_sync_t = time.monotonic() + cfg.algo.sync_period_s
     next_log = time.monotonic() + cfg.log_every_s
-    next_buf = time.monotonic() + cfg.save_buffer_every_s if cfg.save_buffer_every_s else None
     poll = 0.02 if cfg.realtime else 0.01
     start_steps = counters.env_steps
     acting_error = None
     try:
         while True:
+            counters.main_beat()
             now = time.monotonic()
             steps = counters.env_steps
             if total_env_steps is not None and steps - start_steps >= total_env_steps:
@@ -200,12 +201,6 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
                     next_sync_t = now + cfg.algo.sync_period_s
                 else:
                     next_sync_step = steps + cfg.algo.sync_every_steps
-            if next_buf is not None and now >= next_buf:
-                try:
-                    save_buffer(rb)
-                except RuntimeError:
-                    pass
-                next_buf = now + cfg.save_buffer_every_s
             if now >= next_log:
                 m = counters.metrics()
                 log.info("env_steps %d updates %d agent %d | q %.3f pi %.3f alpha %.3f H %.2f | %.0f upd/s",
@@ -226,14 +221,10 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
                 trainer.terminate()
                 trainer.join(5)
         stop_collector(collector)
-        try:
-            save_buffer(rb)
-        except Exception as e:  # noqa: BLE001
-            log.warning("buffer save failed: %s", e)
     wall = time.monotonic() - state.t_start
     summary = {
         "env_steps": counters.env_steps, "updates": counters.updates, "wall_s": wall,
-        "buffer_len": len(rb), "syncs": state.syncs,
+        "buffer_len": len(rb), "buffer_recovered": recovered, "buffer_dropped": dropped, "syncs": state.syncs,
         "sync_ms_mean": 1e3 * state.sync_s / max(state.syncs, 1),
         "weights_version": weights.version, "pushed_version": pushed,
         "agent_enabled": counters.agent_enabled,

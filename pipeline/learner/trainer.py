@@ -20,7 +20,7 @@ import torch.multiprocessing as mp
 from tensordict import TensorDict
 
 from collectors.buffer import UniformBatchSampler, buffer_ready
-from collectors.shared_state import SharedCounters, SharedWeights
+from collectors.shared_state import RunDirLock, SharedCounters, SharedWeights
 from losses import make_sac
 from losses.updater import SACUpdater
 from pipeline.learner.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
@@ -94,7 +94,8 @@ def train_loop(rb, counters: SharedCounters, weights: SharedWeights, cfg: Learne
     weights.publish(actor)
     metrics = MetricsCSV(run_dir / "train_metrics.csv")
 
-    while not counters.stop and not buffer_ready(rb, max(cfg.sac.warmup_frames, cfg.sac.batch_size)):
+    while not counters.stop and not counters.main_gone and not buffer_ready(rb, max(cfg.sac.warmup_frames,
+                                                                                     cfg.sac.batch_size)):
         counters.trainer_beat()
         time.sleep(0.01)
     counters.mark_train_start()
@@ -108,7 +109,7 @@ def train_loop(rb, counters: SharedCounters, weights: SharedWeights, cfg: Learne
     t_window, n_window = time.perf_counter(), 0
     sample_s = update_s = 0.0
     try:
-        while not counters.stop:
+        while not counters.stop and not counters.main_gone:  # an orphan (the main process died) stops
             if counters.env_steps >= next_ckpt:
                 save_checkpoint(run_dir / CHECKPOINT_NAME, actor, loss, updater, counters, cfg.to_dict())
                 next_ckpt = counters.env_steps + ckpt_every_steps
@@ -143,8 +144,9 @@ def train_loop(rb, counters: SharedCounters, weights: SharedWeights, cfg: Learne
     return {"updates": n}
 
 
-def _trainer_entry(rb, counters, weights, cfg, run_dir, resume_from):
+def _trainer_entry(rb, counters, weights, cfg, run_dir, resume_from, lock_dir):
     """Process target: run :func:`train_loop`, leave the traceback in run_dir on failure."""
+    hold = RunDirLock.join(lock_dir) if lock_dir is not None else None  # noqa: F841 - open while training
     try:
         train_loop(rb, counters, weights, cfg, run_dir, resume_from)
     except BaseException:
@@ -152,9 +154,10 @@ def _trainer_entry(rb, counters, weights, cfg, run_dir, resume_from):
         raise
 
 
-def start_trainer(rb, counters, weights, cfg, run_dir, resume_from=None):
+def start_trainer(rb, counters, weights, cfg, run_dir, resume_from=None, lock_dir=None):
+    """The training process (spawn); ``lock_dir``: the run directory it holds (``RunDirLock``)."""
     ctx = mp.get_context("spawn")
     proc = ctx.Process(target=_trainer_entry, name="trainer",
-                       args=(rb, counters, weights, cfg, Path(run_dir), resume_from), daemon=True)
+                       args=(rb, counters, weights, cfg, Path(run_dir), resume_from, lock_dir), daemon=True)
     proc.start()
     return proc

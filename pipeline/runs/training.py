@@ -4,6 +4,7 @@ them after the plan of ``pipeline.runs.stages`` and records each in the run's ``
 ``pipeline.train`` is the Hydra entry point around it."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import time
@@ -12,40 +13,58 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from collectors.buffer import make_write_transforms
+from collectors.shared_state import RunDirLock
 from collectors.transforms import HDRA
 from losses.networks import make_actor_critic
+from pipeline.learner import LearnerConfig, load_checkpoint, run_async, run_sync
+from pipeline.learner.checkpoint import previous
 from pipeline.runs import stages
 from pipeline.runs.config import baseline_config, group_config, on_track, policy_name
+from pipeline.runs.directory import FAILURE, SUMMARY, read_json, write_json
+from pipeline.runs.figures import LapProfile
+from pipeline.runs.monitor import TrainingMonitor
 from pipeline.runs.protocol import deploy_policy, deterministic_policy, run_protocol, write_run
 from rl_env.factory import make_rl_env, make_world, rl_config
-from pipeline.learner import LearnerConfig, load_checkpoint, run_async, run_sync
-from pipeline.runs.monitor import TrainingMonitor
-from pipeline.runs.figures import LapProfile
-from pipeline.runs.directory import FAILURE, SUMMARY, read_json, write_json
 
 log = logging.getLogger("pipeline.train")  # the run's log lines keep the entry point's name
 
 
+def is_interrupted(summary: dict) -> bool:
+    """A run that stopped before its plan was done: killed (status still "running"), failed, or
+    marked "interrupted" at an earlier resume."""
+    return summary.get("status") in ("running", "interrupted") and bool(summary.get("pending"))
+
+
+_LOCK: RunDirLock | None = None  # this process's lock of its run directory, held until it exits
+
+
 def open_run(cfg: DictConfig, output_dir: Path) -> tuple[Path, DictConfig, dict]:
-    """The run directory, its config and its summary so far: a fresh one, or the run to resume
-    (its saved config, with ``minutes`` and ``batteries`` from the command line; the run's latest
-    deployment moves from ``deploy/`` to its own directory, as the new one takes ``deploy/``)."""
+    """The run directory (locked for this process: one run per directory), its config and its summary
+    so far: a fresh one, or the run to resume. An interrupted run (killed, failed) goes on with its own
+    config and the stages it had left, its interrupted battery for the driving time that battery had
+    left; a finished run gets ``batteries`` more batteries of ``minutes`` from the command line (its
+    latest deployment moves from ``deploy/`` to its own directory, as the new one takes ``deploy/``)."""
+    global _LOCK
     if not cfg.resume:
-        run_dir = output_dir
-        OmegaConf.save(cfg, run_dir / "config.yaml")
-        return run_dir, cfg, {}
+        _LOCK = RunDirLock(output_dir).acquire()
+        OmegaConf.save(cfg, output_dir / "config.yaml")
+        return output_dir, cfg, {}
     run_dir = Path(cfg.resume).absolute()
     if not (run_dir / "config.yaml").is_file():
         raise ValueError(f"resume: {run_dir} is not a training run directory (no config.yaml)")
+    _LOCK = RunDirLock(run_dir).acquire()
     saved = OmegaConf.load(run_dir / "config.yaml")
+    summary = read_json(run_dir / SUMMARY) or {}
+    if is_interrupted(summary):
+        return run_dir, saved, summary
     saved.minutes, saved.batteries = cfg.minutes, cfg.batteries
     saved.transfer_track = None  # a resumed run goes on on the track it is on
     saved.references = saved.get("references", [])
-    summary = read_json(run_dir / SUMMARY) or {}
     latest = next((d for d in summary.get("deployments", []) if d["dir"] == "deploy"), None)
     if latest is not None and (run_dir / "deploy").is_dir():  # the new last deployment takes deploy/
         latest["dir"] = stages.deploy_dir(latest["label"])
         (run_dir / "deploy").rename(run_dir / latest["dir"])
+    summary.pop("pending", None)
     return run_dir, saved, summary
 
 
@@ -60,15 +79,15 @@ def driven_s(run_dir: Path) -> float:
     return json.loads(curricula.read_text())["driven_s"] if curricula.is_file() else 0.0
 
 
-def train_battery(cfg: dict, run_dir: Path, resume: bool) -> dict:
-    """One battery (``cfg['minutes']`` of driving) on top of what the run has driven before; with
-    ``resume`` the learner continues from the run's checkpoint and replay buffer. Returns the
-    learner's summary with the battery's driving time and wall time."""
+def train_battery(cfg: dict, run_dir: Path, budget_s: float) -> dict:
+    """Drive (and learn) until the run has driven ``budget_s`` in all; the learner continues from the
+    run's checkpoint and replay buffer where there are any (a later battery, or an interrupted one).
+    Returns the learner's summary with the battery's driving time and wall time."""
+    before = driven_s(run_dir)
+    resume = (run_dir / "learner" / "buffer").is_dir()
     if resume and not cfg["algo"]["async"]:
         raise ValueError("algo.async=false (the synchronous ablation) cannot resume: drive it as one battery "
                          "(minutes=<all of it>, batteries=1)")
-    before = driven_s(run_dir)
-    budget_s = before + 60.0 * cfg["minutes"]
     algo = cfg["algo"]
     hdra = HDRA(steps=algo["hdra_steps"], penalty=cfg["rl"]["penalty"]) if algo["hdra"] else None
     writes = make_write_transforms(hdra, n_steps=algo["n_step"], gamma=cfg["sac"]["gamma"])
@@ -82,8 +101,8 @@ def train_battery(cfg: dict, run_dir: Path, resume: bool) -> dict:
     try:
         if algo["async"]:
             train = run_async(make_env, learner_dir, cfg=learner_config(cfg), env_kwargs=env_kwargs,
-                              write_transforms=writes, resume_from=ckpt if resume and ckpt.is_file() else None,
-                              resume_buffer=resume, on_tick=monitor)
+                              write_transforms=writes, resume_from=ckpt if ckpt.is_file() or previous(ckpt).is_file() else None,
+                              resume_buffer=resume, lock_dir=run_dir, on_tick=monitor)
         else:
             train = run_sync(make_env, learner_dir, cfg=learner_config(cfg), env_kwargs=env_kwargs,
                              write_transforms=writes)
@@ -91,6 +110,15 @@ def train_battery(cfg: dict, run_dir: Path, resume: bool) -> dict:
         monitor.close()
     return {**train, "driven_before_s": before, "driven_after_s": driven_s(run_dir), "wall_start": t0,
             "wall_end": time.time()}
+
+
+def stage_record(stage: stages.Battery | stages.Deployment) -> dict:
+    return {"kind": "battery" if isinstance(stage, stages.Battery) else "deployment", **dataclasses.asdict(stage)}
+
+
+def stage_of(record: dict) -> stages.Battery | stages.Deployment:
+    fields = {k: v for k, v in record.items() if k != "kind"}
+    return stages.Battery(**fields) if record["kind"] == "battery" else stages.Deployment(**fields)
 
 
 def deploy_controller(cfg: dict, ctrl_cfg: dict, out: Path) -> dict:
@@ -142,9 +170,21 @@ BATTERY_KEYS = ("driven_before_s", "driven_after_s", "wall_start", "wall_end", "
 
 
 def drive_battery(cfg: dict, run_dir: Path, stage: stages.Battery, summary: dict) -> None:
-    """Train one battery and record it, with the run's training totals so far."""
-    log.info("battery %d on %s", stage.number, stage.track)
-    train = train_battery(on_track(cfg, stage.track), run_dir, resume=stage.number > 1)
+    """Train one battery and record it, with the run's training totals so far. The battery's budget is
+    recorded first (``battery_in_progress``): an interrupted battery goes on to the same budget."""
+    current = summary.get("battery_in_progress")
+    if current is None or current["number"] != stage.number:
+        before = driven_s(run_dir)
+        current = {"number": stage.number, "track": stage.track, "driven_before_s": before,
+                   "budget_s": before + 60.0 * cfg["minutes"]}
+        summary["battery_in_progress"] = current
+        write_json(run_dir / SUMMARY, summary)
+    log.info("battery %d on %s: %.1f of %.1f min driven", stage.number, stage.track,
+             (driven_s(run_dir) - current["driven_before_s"]) / 60.0,
+             (current["budget_s"] - current["driven_before_s"]) / 60.0)
+    train = train_battery(on_track(cfg, stage.track), run_dir, current["budget_s"])
+    train["driven_before_s"] = current["driven_before_s"]
+    del summary["battery_in_progress"]
     summary["batteries"].append({"number": stage.number, "track": stage.track, **{k: train.get(k) for k in BATTERY_KEYS}})
     summary["train"] = {"minutes_driven": train["driven_after_s"] / 60.0, "env_steps": train["env_steps"],
                         "updates": train["updates"], "wall_s": summary.get("train", {}).get("wall_s", 0.0),
@@ -170,34 +210,67 @@ def deploy_stage(cfg: dict, run_dir: Path, stage: stages.Deployment, summary: di
 
 
 def run(cfg: DictConfig, run_dir: Path, summary: dict) -> dict:
-    """Drive the run's batteries and deployments (``pipeline.stages.plan``), recording each in summary.json."""
+    """Drive the run's batteries and deployments (``pipeline.runs.stages.plan``), recording each in
+    summary.json, with the stages still to come (``pending``): an interrupted run goes on with those."""
     plain = OmegaConf.to_container(cfg, resolve=True)
     t0 = time.time()
     wall_before = summary.get("train", {}).get("wall_s", 0.0)
-    history = tuple(b["track"] for b in summary.get("batteries", []))
-    if not history and (run_dir / "learner" / "checkpoint.pt").is_file():  # a run from before batteries were recorded
-        history = (plain["track"]["name"],)
+    interrupted = is_interrupted(summary)
     summary.update({"controller": plain["controller"]["name"], "track": plain["track"]["name"],
                     "tires": plain["tires"]["name"], "seed": plain["seed"],
-                    "mode": rl_config(plain).mode,
-                    "status": "running", "started": summary.get("started", t0)})
+                    "mode": rl_config(plain).mode, "started": summary.get("started", t0)})
     summary.setdefault("batteries", [])
     summary.setdefault("deployments", [])
     (run_dir / FAILURE).unlink(missing_ok=True)  # a resumed run's earlier failure is history now
-    if plain["transfer_track"] is not None:
-        group_config("track", plain["transfer_track"])  # an unknown track fails now, not after a battery
+    if interrupted:
+        pending = [stage_of(r) for r in summary["pending"]]
+        note = {"resumed": time.time(), "stage": summary["pending"][0]}
+        current = summary.get("battery_in_progress")
+        if current is not None:
+            note["battery_driven_min"] = (driven_s(run_dir) - current["driven_before_s"]) / 60.0
+            note["battery_min"] = (current["budget_s"] - current["driven_before_s"]) / 60.0
+        summary.setdefault("interruptions", []).append(note)
+        summary["status"] = "interrupted"
+        write_json(run_dir / SUMMARY, summary)
+        log.warning("resuming an interrupted run at %s%s", _describe(pending[0]),
+                    f" ({note['battery_driven_min']:.1f} of {note['battery_min']:.1f} min driven)"
+                    if current is not None else "")
+    else:
+        history = tuple(b["track"] for b in summary["batteries"])
+        if not history and (run_dir / "learner" / "checkpoint.pt").is_file():  # from before batteries were recorded
+            history = (plain["track"]["name"],)
+        if plain["transfer_track"] is not None:
+            group_config("track", plain["transfer_track"])  # an unknown track fails now, not after a battery
+        pending = stages.plan(plain["track"]["name"], plain["batteries"], plain["transfer_track"], plain["deploy"],
+                              history)
+    summary["status"] = "running"
+    summary["pending"] = [stage_record(st) for st in pending]
+    write_json(run_dir / SUMMARY, summary)
     if plain["baseline"]:
         bases = baseline_runs(plain, run_dir, plain["track"]["name"], summary)
         summary["baseline"] = bases[baseline_config(plain)["name"]]
     write_json(run_dir / SUMMARY, summary)
-    for stage in stages.plan(plain["track"]["name"], plain["batteries"], plain["transfer_track"], plain["deploy"],
-                             history):
-        if isinstance(stage, stages.Battery):
-            drive_battery(plain, run_dir, stage, summary)
-        else:
-            deploy_stage(plain, run_dir, stage, summary)
-        summary["train"]["wall_s"] = wall_before + time.time() - t0
+    try:
+        while pending:
+            stage = pending[0]
+            if isinstance(stage, stages.Battery):
+                drive_battery(plain, run_dir, stage, summary)
+            else:
+                deploy_stage(plain, run_dir, stage, summary)
+            pending.pop(0)
+            summary["pending"] = [stage_record(st) for st in pending]
+            summary.setdefault("train", {})["wall_s"] = wall_before + time.time() - t0
+            write_json(run_dir / SUMMARY, summary)
+    except KeyboardInterrupt:  # Ctrl-C, SIGTERM on the car: resume=<run dir> goes on from here
+        summary["status"] = "interrupted"
         write_json(run_dir / SUMMARY, summary)
+        raise
     summary.update({"status": "done", "finished": time.time()})
     write_json(run_dir / SUMMARY, summary)
     return summary
+
+
+def _describe(stage: stages.Battery | stages.Deployment) -> str:
+    if isinstance(stage, stages.Battery):
+        return f"battery {stage.number} on {stage.track}"
+    return f"the deployment {stage.label} on {stage.track}"
