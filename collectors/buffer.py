@@ -26,7 +26,6 @@
 """
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 
 import torch
@@ -130,7 +129,6 @@ def make_replay_buffer(size: int, scratch_dir: Path | str, write_transforms: lis
     steps = ([DropKeys(drop_keys)] if drop_keys else []) + list(write_transforms)
     rb = ReplayBuffer(storage=storage, sampler=RandomSampler(), transform=WriteChain(*steps),
                       batch_size=batch_size, shared=True)
-    rb._scratch_dir = scratch_dir
     return rb
 
 

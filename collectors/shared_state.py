@@ -383,11 +383,6 @@ class RunDirLock:
         self._f = f
         return self
 
-    def release(self) -> None:
-        if self._f is not None:
-            self._f.close()  # closing releases the flock
-            self._f = None
-
     def children_pids(self) -> list[int]:
         """Live processes that hold the children's lock of this run directory (from /proc)."""
         target = str((self.run_dir / self.CHILDREN).absolute())

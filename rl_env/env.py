@@ -267,6 +267,11 @@ class RacingEnv(gym.Env):
             if self._faulted:
                 self.car.wait_ready()  # raises CarFault if the car stays unusable: the run ends
                 self._faulted = False
+                # the car stood still for as long as the fault lasted (a battery swap: minutes): no backlog
+                # of 40 Hz ticks, and the lap in progress is void (the next one starts standing)
+                self.monitor = RaceMonitor(self.car, self.track)
+                self._tick = None
+                self._next_tick = self._t_step = self.car.now()
             try:
                 if self._tick is None:
                     self._observe(stats)
