@@ -93,8 +93,10 @@ def acting_policy_state(collector: AsyncCollector) -> dict[str, torch.Tensor]:
     return collector.map_fn("policy.state_dict")[0]
 
 
-def stop_collector(collector: AsyncCollector, timeout: float = 10.0) -> None:
-    """Shut the worker down (it must not be blocked: set ``counters.stop`` first)."""
+def stop_collector(collector: AsyncCollector, timeout: float = 2.0) -> None:
+    """Shut the worker down, or kill it after ``timeout``: once the run stops (``counters.stop``), the
+    worker holds in ``acting_step`` so that nothing is collected past the budget, and cannot take
+    TorchRL's shutdown message; everything it collected is written by then."""
     try:
         collector.shutdown(timeout=timeout, raise_on_error=False)
     except Exception:  # noqa: BLE001 - a dead worker makes shutdown complain; kill it below

@@ -48,7 +48,7 @@ from tensordict import TensorDict
 _ENV_STEPS, _UPDATES, _AGENT_ENABLED, _STOP, _BACKPRESSURE, _TRAIN_START, _TRAINER_BEAT_MS, _PUSHED_VERSION, \
     _TRAIN_START_UPDATES, _STEPS_AT_START, _MAIN_BEAT_MS, _N_I64 = range(12)
 
-MAIN_GONE_S = 5.0  # no beat of the main process this long: it died, its acting and training processes stop
+MAIN_GONE_S = 3.0  # no beat of the main process this long: it died, its acting and training processes stop
 
 METRIC_NAMES = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy", "updates_per_s",
                 "sample_ms", "update_ms")

@@ -14,6 +14,9 @@ trained policy after the last battery; earlier deployments in ``deploy_<label>/`
 tracks' and reference controllers' runs in ``baseline_<controller>_<track>/``) and
 ``summary.json`` (``policy``, ``baseline``, ``train``, and every battery, deployment and baseline),
 rewritten after every stage, plus the figures. A run that raises leaves ``failure.json``.
+A fresh run's config is checked first (``pipeline.runs.validate``): bad input (a config value, a track,
+raceline or tire file) ends in one line on stderr, ``pipeline.train: <problem>``, and exit status 2,
+before any process starts, leaving no run directory behind.
 """
 from __future__ import annotations
 
@@ -31,8 +34,10 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from collectors.shared_state import RunDirBusy
 from envs.tracks import TrackFileError
 from envs.world import ConfigError
+from pipeline.learner.checkpoint import CheckpointError
 from pipeline.reporting.tables import format_table
 from pipeline.runs.config import baseline_config, policy_name
 from pipeline.runs.directory import read_events, write_failure
@@ -80,7 +85,8 @@ def start_processes_as_a_plain_run() -> None:
 
 
 # errors of the input (config, files, command line): one line on stderr, exit status 2, no traceback
-INPUT_ERRORS = (ConfigError, TrackFileError, ValueError, FileNotFoundError, HydraException, OmegaConfBaseException)
+INPUT_ERRORS = (ConfigError, TrackFileError, ValueError, FileNotFoundError, HydraException, OmegaConfBaseException,
+                RunDirBusy, CheckpointError)
 STARTED = time.time()  # before Hydra creates the run directory: what main may remove is younger
 HYDRA_FILES = {"config.yaml", "hydra.yaml", "overrides.yaml"}
 
@@ -130,7 +136,7 @@ def main(cfg: DictConfig) -> None:
     try:
         if not cfg.resume:  # a resumed run takes its saved config (pipeline.runs.training.open_run)
             validate_train_config(OmegaConf.to_container(cfg, resolve=True))
-        run_dir, cfg, summary = open_run(cfg, run_dir)
+        run_dir, cfg, summary = open_run(cfg, run_dir, list(HydraConfig.get().overrides.task))
         started = True
         summary = run(cfg, run_dir, summary)
     except INPUT_ERRORS as e:

@@ -256,15 +256,16 @@ def test_the_default_configs_pass():
 
 def fake_run(folder: Path) -> Path:
     """A run directory as a finished residual MAP run leaves it (config and summary only, no training).
-    ``algo.async=false`` and ``baseline=false``: should a resume get past its checks, it stops at the
-    synchronous ablation's refusal to resume, before any process starts."""
+    Its baseline is recorded as done and it names an unknown reference controller: should a resume get
+    past its checks today, it stops at that reference (before the first battery), starting nothing."""
     folder.mkdir()
-    cfg = default_config(["algo.async=false", "baseline=false"])
+    cfg = default_config(["minutes=0.05"])
+    cfg["references"] = ["not_a_controller"]
     OmegaConf.save(OmegaConf.create(cfg), folder / "config.yaml")
     (folder / "summary.json").write_text(json.dumps({
         "controller": "map", "track": "c_track", "tires": "turbo", "seed": 0, "mode": "residual", "status": "done",
         "batteries": [{"number": 1, "track": "c_track", "driven_before_s": 0.0, "driven_after_s": 1200.0}],
-        "deployments": [], "baselines": []}))
+        "deployments": [], "baselines": [{"controller": "map", "track": "c_track", "dir": "baseline"}]}))
     return folder
 
 
@@ -282,8 +283,8 @@ E2E = [
     pytest.param(["controller=nope"], None, "Could not find 'controller/nope'", id="hydra_unknown_controller"),
     pytest.param(["sac.lrr=1"], None, "sac.lrr", id="hydra_typo_key"),
     pytest.param([], not_a_run, "is not a training run directory", id="resume_not_a_run"),
-    pytest.param(["controller=none"], fake_run, "resume", id="resume_other_mode",
-                 marks=pytest.mark.xfail(strict=False, reason="check added in open_run by the resume work")),
+    pytest.param(["controller=none", "minutes=0.05"], fake_run, "resume", id="resume_other_mode"),
+    pytest.param(["minutes=-1"], fake_run, "minutes=-1", id="resume_minutes_negative"),
 ]
 
 
@@ -298,7 +299,7 @@ def test_train_entry_point_refuses_bad_input(tmp_path, overrides, existing, keyw
         before = snapshot(resumed)
         args.append(f"resume={resumed}")
     out = subprocess.run([sys.executable, "-m", "pipeline.train", *args, f"hydra.run.dir={run_dir}"], cwd=REPO,
-                         capture_output=True, text=True, timeout=120)
+                         capture_output=True, text=True, timeout=60)
     text = out.stdout + out.stderr
     assert out.returncode != 0
     assert "Traceback" not in text, text[-3000:]

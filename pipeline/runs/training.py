@@ -14,6 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from collectors.buffer import make_write_transforms
 from collectors.shared_state import RunDirLock
+from envs.world import ConfigError
 from collectors.transforms import HDRA
 from losses.networks import make_actor_critic
 from pipeline.learner import LearnerConfig, load_checkpoint, run_async, run_sync
@@ -38,12 +39,34 @@ def is_interrupted(summary: dict) -> bool:
 _LOCK: RunDirLock | None = None  # this process's lock of its run directory, held until it exits
 
 
-def open_run(cfg: DictConfig, output_dir: Path) -> tuple[Path, DictConfig, dict]:
+RUN_IDENTITY = ("controller", "mode", "env", "track", "tires", "seed")  # what a resumed run cannot change
+
+
+def check_resume(cfg: DictConfig, saved: DictConfig, run_dir: Path, overrides: list[str]) -> None:
+    """A resume goes on with the run's own config: a command-line choice of another controller, mode,
+    car, track, tires or seed is refused (one line), as are a bad ``minutes`` or ``batteries``."""
+    for override in overrides:
+        key, _, value = override.lstrip("+~").partition("=")
+        group = key.split(".")[0]
+        if group in RUN_IDENTITY:
+            mine = OmegaConf.select(saved, key if "." in key or group == "seed" else f"{key}.name")
+            mine = saved.rl.mode if group == "mode" else mine
+            if str(mine) != value:
+                raise ConfigError(f"resume: {run_dir} is a run with {group}={mine}; {override} does not match "
+                                  "(a resumed run keeps its own config; start a new run for another one)")
+    if not cfg.minutes > 0:
+        raise ConfigError(f"minutes={cfg.minutes}: must be > 0 (minutes of driving per battery)")
+    if not (isinstance(cfg.batteries, int) and cfg.batteries >= 1):
+        raise ConfigError(f"batteries={cfg.batteries}: must be an integer >= 1")
+
+
+def open_run(cfg: DictConfig, output_dir: Path, overrides: list[str] = ()) -> tuple[Path, DictConfig, dict]:
     """The run directory (locked for this process: one run per directory), its config and its summary
     so far: a fresh one, or the run to resume. An interrupted run (killed, failed) goes on with its own
     config and the stages it had left, its interrupted battery for the driving time that battery had
     left; a finished run gets ``batteries`` more batteries of ``minutes`` from the command line (its
-    latest deployment moves from ``deploy/`` to its own directory, as the new one takes ``deploy/``)."""
+    latest deployment moves from ``deploy/`` to its own directory, as the new one takes ``deploy/``).
+    ``overrides``: the command line's (a resume refuses ones that change what the run is)."""
     global _LOCK
     if not cfg.resume:
         _LOCK = RunDirLock(output_dir).acquire()
@@ -52,8 +75,9 @@ def open_run(cfg: DictConfig, output_dir: Path) -> tuple[Path, DictConfig, dict]
     run_dir = Path(cfg.resume).absolute()
     if not (run_dir / "config.yaml").is_file():
         raise ValueError(f"resume: {run_dir} is not a training run directory (no config.yaml)")
-    _LOCK = RunDirLock(run_dir).acquire()
     saved = OmegaConf.load(run_dir / "config.yaml")
+    check_resume(cfg, saved, run_dir, overrides)
+    _LOCK = RunDirLock(run_dir).acquire()
     summary = read_json(run_dir / SUMMARY) or {}
     if is_interrupted(summary):
         return run_dir, saved, summary
