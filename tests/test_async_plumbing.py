@@ -147,6 +147,7 @@ def _write_and_die(buffer_dir) -> None:
     os.kill(os.getpid(), signal.SIGKILL)
 
 
+@pytest.mark.slow
 def test_a_killed_writers_transitions_are_recovered_in_place(tmp_path):
     """The acting process is killed after writing: a resumed buffer holds every transition it wrote
     (all but those held back by the write transforms), bit for bit, and goes on writing after them;
@@ -320,6 +321,7 @@ def async_run(tmp_path_factory):
     return summary, probe, run_dir, time.monotonic() - t0
 
 
+@pytest.mark.slow
 def test_async_weights_synced_and_buffer_filled(async_run):
     summary, probe, run_dir, wall = async_run
     assert summary["buffer_len"] >= 256 and summary["updates"] > 0, summary
@@ -335,6 +337,7 @@ def test_async_weights_synced_and_buffer_filled(async_run):
     assert math.isfinite(m["loss_qvalue"]) and m["alpha"] > 0
 
 
+@pytest.mark.slow
 def test_killed_trainer_reported_and_acting_goes_on(async_run):
     summary, probe, run_dir, wall = async_run
     assert probe.killed_at is not None, "trainer was never killed (training did not start?)"
@@ -346,6 +349,7 @@ def test_killed_trainer_reported_and_acting_goes_on(async_run):
     assert steps[-1] > probe.killed_at[1] + 20 and steps == sorted(steps), (probe.killed_at, steps[-5:])
 
 
+@pytest.mark.slow
 def test_trainer_exception_reported_with_traceback(tmp_path):
     """A trainer that raises: its traceback is reported, the acting side keeps stepping."""
     from pipeline.learner import run_async

@@ -1,7 +1,7 @@
 """Crash-proof runs: SIGKILL of the main process, the acting process, the trainer or the whole process
-group at a random moment of warm-up, training or deployment, then ``resume=<run dir>``: the run goes
-on to the end of its plan, its interrupted battery to the same driving budget, with every transition
-written before the kill; a second run on a directory in use is refused."""
+group at random moments of warm-up, training and deployment, each followed by ``resume=<run dir>``:
+the run goes on to the end of its plan, its interrupted battery to the same driving budget, with
+every transition written before each kill; a second run on a directory in use is refused."""
 from __future__ import annotations
 
 import json
@@ -20,76 +20,45 @@ from collectors.shared_state import RunDirLock
 
 pytestmark = pytest.mark.slow
 
-MINUTES = 0.15  # 90 RL steps of driving: a short battery, long enough for every kill point
+MINUTES = 1.0  # 600 RL steps of driving: one battery long enough for the whole chain of kills
 RUN = ["controller=pp", f"minutes={MINUTES}", "baseline=false", "sac.warmup_frames=32", "sac.batch_size=32",
-       "checkpoint_every_min=0.03", "deploy_cfg.clean_laps=1", "deploy_cfg.max_laps=1"]
-HOLD_BACK = 9 + 2  # transitions the write transforms hold at any time (HDRA: N - 1, n-step: n - 1)
+       "checkpoint_every_min=0.05", "deploy_cfg.clean_laps=1", "deploy_cfg.max_laps=1"]
+HOLD_BACK = 9 + 3  # transitions the write transforms hold at any time (HDRA: N - 1, then n-step: n)
 KINDS = ("main", "acting", "trainer", "group")
-# kill points: (name, first env step, last env step) of the battery, or the deployment after it
-POINTS = (("warm-up", 5, 28), ("training", 45, 75), ("end of battery", 80, 88), ("deployment", None, None))
 SEED = 20261216
 
 
-def cases() -> list[tuple[str, str, float]]:
-    """The seeded matrix: every process kind at warm-up and in training, the main process and the whole
-    group also at the end of the battery and during the deployment (no child processes run then)."""
-    rng = random.Random(SEED)
-    out = []
-    for name, lo, hi in POINTS:
-        for kind in KINDS:
-            if name in ("end of battery", "deployment") and kind in ("acting", "trainer"):
-                continue
-            out.append((kind, name, rng.uniform(lo, hi) if lo is not None else rng.uniform(0.0, 1.5)))
-    return out
+def kill_plan(seed: int = SEED) -> list[tuple[str, str, float]]:
+    """The seeded chain of kills of one run: the main process, the acting process and the whole group
+    in warm-up (the first steps after a start) and in training, in random order, with the trainer
+    killed in the warm-up of one start (that start then drives on with the base controller until the
+    next kill); then the trainer in training, the main process and the group at the end of the
+    battery, and both again during the deployment (no child processes run then). Each entry: (process
+    kind, kill point, steps after the start of the process group, or seconds left in the battery, or
+    seconds into the deployment)."""
+    rng = random.Random(seed)
+    battery = [(kind, point, rng.uniform(*span)) for kind in ("main", "acting", "group")
+               for point, span in (("warm-up", (2, 12)), ("training", (25, 45)))]
+    rng.shuffle(battery)
+    battery.insert(rng.randrange(len(battery)), ("trainer", "warm-up", rng.uniform(2, 12)))
+    end = [("trainer", "training", rng.uniform(25, 45))] + [(kind, "end of battery", rng.uniform(5, 12))
+                                                            for kind in ("main", "group")]
+    deployment = [(kind, "deployment", rng.uniform(0.0, 1.5)) for kind in ("group", "main")]
+    return battery + end + deployment
 
 
-def start(run_dir: Path, *overrides: str, deploy: bool = True) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "pipeline.train", *RUN, f"deploy={str(deploy).lower()}", *overrides,
-                             f"hydra.run.dir={run_dir}"],
+def start(run_dir: Path, *overrides: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "pipeline.train", *RUN, *overrides, f"hydra.run.dir={run_dir}"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
 
 
-def env_steps(run_dir: Path) -> int:
-    """The run's env step count, read from its shared control block (slot 0: collectors.shared_state)."""
-    block = run_dir / "learner" / "control.bin"
-    return int(np.fromfile(block, dtype=np.int64, count=1)[0]) if block.is_file() and block.stat().st_size else -1
-
-
-def holder(pid: int, name: str) -> bool:
-    """Whether process ``pid`` has a file called ``name`` open (the acting process: acting.log; the
-    trainer: train_metrics.csv)."""
-    try:
-        return any(os.readlink(fd).endswith("/" + name) for fd in Path(f"/proc/{pid}/fd").iterdir())
-    except OSError:
-        return False
-
-
-def victim(proc: subprocess.Popen, run_dir: Path, kind: str) -> int:
+def victim(proc: subprocess.Popen, hydra_dir: Path, kind: str) -> int:
+    """The pid to kill: the main process, or the acting process or the trainer, as the run logged them."""
     if kind in ("main", "group"):
         return proc.pid
-    name = "acting.log" if kind == "acting" else "train_metrics.csv"
-    for _ in range(200):
-        pids = [p for p in RunDirLock(run_dir).children_pids() if holder(p, name)]
-        if pids:
-            return pids[0]
-        time.sleep(0.02)
-    raise AssertionError(f"no {kind} process found")
-
-
-def wait_for_point(proc: subprocess.Popen, run_dir: Path, point: str, at: float, timeout: float = 120.0) -> int:
-    """Wait for the kill point; returns the env steps counted then."""
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        assert proc.poll() is None, f"the run ended before the kill point {point}: {proc.stdout.read()[-3000:]}"
-        if point == "deployment":
-            summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").is_file() else {}
-            if summary.get("batteries") and summary.get("pending", [{}])[0].get("kind") == "deployment":
-                time.sleep(at)
-                return env_steps(run_dir)
-        elif env_steps(run_dir) >= at:
-            return env_steps(run_dir)
-        time.sleep(0.005)
-    raise AssertionError(f"kill point {point} not reached in {timeout:.0f} s")
+    line = next(x for x in (hydra_dir / "train.log").read_text().splitlines() if "run_async: acting pid" in x)
+    acting, trainer = line.split("acting pid [")[1].split("]")[0], line.split("trainer pid ")[1].split(",")[0]
+    return int(acting if kind == "acting" else trainer)
 
 
 def finish(proc: subprocess.Popen, timeout: float = 240.0) -> str:
@@ -101,52 +70,141 @@ def finish(proc: subprocess.Popen, timeout: float = 240.0) -> str:
     return out
 
 
-@pytest.mark.parametrize("kind, point, at", cases(), ids=[f"{k}@{p}" for k, p, _ in cases()])
-def test_a_killed_run_resumes_to_the_end_with_its_transitions(tmp_path, kind, point, at):
+def counters(run_dir: Path) -> tuple[int, int]:
+    """(env steps, updates) from the run's shared control block (slots 0 and 1: collectors.shared_state)."""
+    try:
+        steps, updates = np.fromfile(run_dir / "learner" / "control.bin", dtype=np.int64, count=2)
+        return int(steps), int(updates)
+    except (OSError, ValueError):
+        return -1, -1
+
+
+def acting_started(hydra_dir: Path) -> bool:
+    """Whether the start logged in ``hydra_dir`` has its acting and training processes running."""
+    log = hydra_dir / "train.log"
+    return log.is_file() and "run_async: acting pid" in log.read_text()
+
+
+def read_summary(run_dir: Path) -> dict:
+    try:
+        return json.loads((run_dir / "summary.json").read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def deploying(run_dir: Path) -> bool:
+    s = read_summary(run_dir)
+    return bool(s.get("batteries")) and s.get("pending", [{}])[0].get("kind") == "deployment"
+
+
+def budget_left_s(run_dir: Path) -> float:
+    current = read_summary(run_dir).get("battery_in_progress")
+    try:
+        driven = json.loads((run_dir / "curricula.json").read_text())["driven_s"]
+    except (OSError, ValueError):
+        driven = 0.0
+    return current["budget_s"] - driven if current else float("inf")
+
+
+def reach(proc: subprocess.Popen, run_dir: Path, hydra_dir: Path, point: str, at: float,
+          timeout: float = 120.0) -> tuple[bool, int | None]:
+    """Wait for a kill point of the start logged in ``hydra_dir``; (False, ...) if the stage it belongs
+    to (battery or deployment) ended first. Also returns the env step count this start began with."""
+    t0, started = time.monotonic(), None
+    while time.monotonic() - t0 < timeout:
+        if proc.poll() is not None:
+            return False, started
+        if point == "deployment":
+            if deploying(run_dir):
+                time.sleep(at)
+                return proc.poll() is None, started
+        elif deploying(run_dir):
+            return False, started
+        elif acting_started(hydra_dir):  # this start's control block is up
+            steps, updates = counters(run_dir)
+            started = steps if started is None else started
+            if point == "end of battery" and budget_left_s(run_dir) < at:
+                return True, started
+            if point == "warm-up" and steps >= started + at:
+                return True, started
+            if point == "training" and steps >= started + at and updates > 0:
+                return True, started
+        time.sleep(0.005)
+    raise AssertionError(f"kill point {point} not reached in {timeout:.0f} s")
+
+
+def recovered_buffer(hydra_dir: Path, proc: subprocess.Popen, timeout: float = 90.0) -> int | None:
+    """The transitions a resumed run's buffer starts with, from its log (None if it logged none:
+    it resumed into the deployment)."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        text = (hydra_dir / "train.log").read_text() if (hydra_dir / "train.log").is_file() else ""
+        for line in text.splitlines():
+            if "the buffer goes on in place with" in line:
+                return int(line.split("in place with ")[1].split()[0])
+        if proc.poll() is not None or "deployment" in text:
+            return None
+        time.sleep(0.05)
+    raise AssertionError("the resumed run did not start its battery")
+
+
+def test_a_run_killed_again_and_again_resumes_to_the_end_with_its_transitions(tmp_path):
+    """One run, killed by SIGKILL 12 times (the seeded plan: each process kind in warm-up and in
+    training, the main process and the group at the end of the battery and in the deployment), each
+    time resumed: it ends done, its battery driven to the same budget, with every transition written
+    before a kill in the buffer of the next start."""
     run_dir = tmp_path / "run"
-    deploy = point == "deployment"  # the other cases leave the deployment out: it is the same after any kill
-    proc = start(run_dir, deploy=deploy)
-    counted = wait_for_point(proc, run_dir, point, at)
-    pid = victim(proc, run_dir, kind)
-    if kind == "group":
-        os.killpg(proc.pid, signal.SIGKILL)
-    else:
-        os.kill(pid, signal.SIGKILL)
-    print(f"{kind} (pid {pid}) killed at {point}, env step {counted}")
-    first = finish(proc)
-    summary = json.loads((run_dir / "summary.json").read_text())
-    if summary.get("status") != "done":  # killed (or failed): resume goes on with the rest of the plan
+    proc, hydra_dir, starts, kills, log = start(run_dir), run_dir, 1, [], []
+    in_buffer = 0  # transitions the buffer of the current start began with
+    for kind, point, at in kill_plan():
+        reached, started = reach(proc, run_dir, hydra_dir, point, at)
+        if not reached:
+            log.append(f"{kind:7s} at {point} {at:.1f}: not reached (its stage ended first)")
+            continue
+        pid = victim(proc, hydra_dir, kind)
+        counted = counters(run_dir)[0]
+        if kind == "group":
+            os.killpg(proc.pid, signal.SIGKILL)
+        else:
+            os.kill(pid, signal.SIGKILL)
+        kills.append((kind, point))
+        log.append(f"{kind:7s} (pid {pid}) killed at {point} {at:.1f}, env step {counted}")
+        if kind == "trainer":
+            continue  # the car drives on with the base controller; the run goes on
+        finish(proc)
         deadline = time.monotonic() + 15.0
         while RunDirLock(run_dir).children_pids() and time.monotonic() < deadline:
             time.sleep(0.1)  # orphans of a killed main stop by themselves within seconds
-        assert not RunDirLock(run_dir).children_pids(), "orphaned processes kept running"
-        resumed = start(tmp_path / "hydra", f"resume={run_dir}", deploy=deploy)
-        out = finish(resumed)
-        assert resumed.returncode == 0, out[-4000:]
-        summary = json.loads((run_dir / "summary.json").read_text())
-        assert summary["interruptions"] and summary["interruptions"][-1]["stage"]["kind"] in ("battery", "deployment")
-        if point != "deployment":
-            # every transition written before the kill is in the buffer the resumed battery started from
-            learner = json.loads((run_dir / "learner" / "summary.json").read_text())
-            assert learner["buffer_recovered"] >= counted - HOLD_BACK - 1, (learner, counted)
-    else:
-        assert kind == "trainer", first[-3000:]  # a dead trainer: the car drove on with the base controller
-        assert summary["train"]["trainer_died"]
-    assert summary["status"] == "done" and not summary["pending"] and "battery_in_progress" not in summary
+        assert not RunDirLock(run_dir).children_pids(), "orphaned processes kept running:\n" + "\n".join(log)
+        hydra_dir = tmp_path / f"hydra{starts}"
+        proc, starts = start(hydra_dir, f"resume={run_dir}"), starts + 1
+        recovered = recovered_buffer(hydra_dir, proc)
+        if recovered is not None:
+            log.append(f"        resumed, the buffer starts with {recovered} transitions")
+            if point != "deployment" and started is not None:
+                # all but the held-back transitions of the killed start's steps are kept
+                assert recovered >= in_buffer + (counted - started) - HOLD_BACK - 1, "\n".join(log)
+            in_buffer = recovered
+    print("\n".join(log))
+    out = finish(proc)
+    summary = read_summary(run_dir)
+    assert proc.returncode == 0 and summary["status"] == "done", out[-4000:] + "\n".join(log)
+    assert len(kills) >= 12, "\n".join(log)
+    assert not summary["pending"] and "battery_in_progress" not in summary
+    assert len(summary["interruptions"]) == sum(kind != "trainer" for kind, _ in kills), "\n".join(log)
     assert [b["number"] for b in summary["batteries"]] == [1]
-    # the interrupted battery went on to its own budget, not a fresh full battery
+    # the interrupted battery went on to its own budget each time, not a fresh full battery
     driven = json.loads((run_dir / "curricula.json").read_text())["driven_s"]
-    assert 60 * MINUTES - 1 < driven < 60 * MINUTES + 8, driven
-    if deploy:
-        assert [d["label"] for d in summary["deployments"]] == ["1 battery"] and summary["policy"]["n_laps"] >= 1
+    assert 60 * MINUTES - 1 < driven < 60 * MINUTES + 8, (driven, log)
+    assert [d["label"] for d in summary["deployments"]] == ["1 battery"] and summary["policy"]["n_laps"] >= 1
     assert not RunDirLock(run_dir).children_pids()
 
 
 def test_a_run_directory_in_use_is_refused_naming_the_live_pid(tmp_path):
     run_dir = tmp_path / "run"
-    proc = start(run_dir, "minutes=2")
+    proc = start(run_dir)
     try:
-        wait_for_point(proc, run_dir, "training", 20)
+        assert reach(proc, run_dir, run_dir, "training", 20)
         second = start(tmp_path / "hydra", f"resume={run_dir}")
         out = finish(second, timeout=120)
         assert second.returncode != 0 and f"in use by pid {proc.pid}" in out, out[-3000:]

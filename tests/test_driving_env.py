@@ -6,6 +6,7 @@ import sys
 
 import gymnasium as gym
 import numpy as np
+import pytest
 from gymnasium.utils.env_checker import check_env
 
 import envs  # noqa: F401  (registers f1tenth/Drive-v0)
@@ -38,6 +39,7 @@ def run(*args):
     return subprocess.run([sys.executable, "-m", "pipeline.drive", *args], capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.slow
 def test_drive_cli_prints_lap_times_and_writes_laps_csv(tmp_path):
     out = run("laps=2", f"hydra.run.dir={tmp_path}")
     assert out.returncode == 0, out.stderr
@@ -45,6 +47,7 @@ def test_drive_cli_prints_lap_times_and_writes_laps_csv(tmp_path):
     assert (tmp_path / "laps.csv").read_text().count("\n") == 3
 
 
+@pytest.mark.slow
 def test_drive_cli_unknown_controller_and_tires_are_clear_errors(tmp_path):
     out = run("controller=nope", f"hydra.run.dir={tmp_path}")
     assert out.returncode != 0 and "Could not find 'controller/nope'" in out.stderr

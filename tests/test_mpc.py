@@ -68,6 +68,7 @@ def test_model_matches_simulator_one_step(c_track, turbo, x0, u):
 
 # --- driving ---------------------------------------------------------------------------------
 @pytest.mark.parametrize("name, t_max", [("c_track", 9.3), ("y_track", 7.25)])
+@pytest.mark.slow
 def test_clean_flying_lap(request, turbo, name, t_max):
     track = request.getfixturevalue(name)
     ctrl = build_mpc(config(), track, VEH, "turbo")
@@ -81,6 +82,7 @@ def test_clean_flying_lap(request, turbo, name, t_max):
 
 
 @pytest.mark.parametrize("offset, dpsi, speed", [(0.6, 0.0, 3.0), (0.0, 0.8, 4.0)])
+@pytest.mark.slow
 def test_infeasible_start_recovers(c_track, c_mpc, turbo, offset, dpsi, speed):
     """0.6 m beyond the right boundary (the hard constraint would be infeasible), or a 0.8 rad heading error."""
     c_mpc.stats = SolveStats()

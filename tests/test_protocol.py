@@ -54,6 +54,7 @@ def test_stop_rule_and_capped_run():
     assert "| — |" in format_table([("X", {**m, "verdict": "capped"})])
 
 
+@pytest.mark.slow
 def test_evaluate_cli_writes_summary_laps_and_figures(tmp_path):
     out = subprocess.run([sys.executable, "-m", "pipeline.evaluate", "controller=map", "clean_laps=3", "max_laps=6",
                           f"hydra.run.dir={tmp_path}"], capture_output=True, text=True, timeout=300)

@@ -189,6 +189,7 @@ def test_transfer_training_window_and_first_clean_lap_are_on_the_transfer_track(
     assert row(md[y:], "RL-MAP")[1] == "7.50" and row(md[y:], "RL-MAP")[9] == "2.5 (1)"
 
 
+@pytest.mark.slow
 def test_a_directory_without_runs_is_a_clear_error(tmp_path):
     (tmp_path / "empty").mkdir()
     for target, message in ((tmp_path / "empty", "no run directories"), (tmp_path / "missing", "is not a directory")):
@@ -196,6 +197,7 @@ def test_a_directory_without_runs_is_a_clear_error(tmp_path):
         assert out.returncode != 0 and message in out.stderr, out.stderr
 
 
+@pytest.mark.slow
 def test_several_sweeps_make_one_markdown_file_whose_figures_resolve(seeds_sweep, tmp_path):
     other = tmp_path / "other"
     make_run(other, "pp", config("pp"), [("1 battery", "c_track", "deploy", [(9.5, 0)] * 3, 20.0)],
@@ -212,6 +214,7 @@ def test_several_sweeps_make_one_markdown_file_whose_figures_resolve(seeds_sweep
     assert links and all((markdown.parent / link).is_file() for link in links)
 
 
+@pytest.mark.slow
 def test_a_report_generated_before_goes_into_a_combined_report_as_it_is(seeds_sweep, tmp_path):
     """Run directories stay local; their committed reports (report.md and figures) can still be
     combined with a new sweep's: the old section is included verbatim, its figures linked."""

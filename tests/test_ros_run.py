@@ -19,6 +19,9 @@ from tests.rosutil import DriveRecorder, ros, wait_until  # noqa: F401  (the ros
 
 DOMAIN = 41
 
+pytestmark = pytest.mark.slow  # starts training or ROS processes
+
+
 
 @pytest.fixture(scope="module")
 def bridge(ros):  # noqa: F811

@@ -18,6 +18,9 @@ from tests.rosutil import DriveRecorder, ros, wait_until  # noqa: F401  (the ros
 
 DOMAIN = 31
 
+pytestmark = pytest.mark.slow  # starts training or ROS processes
+
+
 
 def test_round_trip_at_40_hz_without_loss(ros):  # noqa: F811
     """Reliable subscriptions with room for a lagging test process (on a shared 2-core machine), so any

@@ -34,6 +34,7 @@ def train(*overrides, timeout=300) -> subprocess.CompletedProcess:
                           timeout=timeout)
 
 
+@pytest.mark.slow
 def test_multirun_with_joblib_runs_every_job_and_reports_failures(tmp_path):
     """Four jobs, two at a time: the first two fail at once (resume of a directory that is not a run),
     the other two train; the sweep exits non-zero at its end, and the report has both seeds and the failures."""
@@ -57,6 +58,7 @@ def test_multirun_with_joblib_runs_every_job_and_reports_failures(tmp_path):
     assert md.count("| failed |") == 2
 
 
+@pytest.mark.slow
 def test_transfer_trains_on_one_track_then_deploys_zero_shot_and_few_shot_on_the_other(tmp_path):
     out = train("transfer_track=y_track", "batteries=2", *TINY, f"hydra.run.dir={tmp_path}")
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]

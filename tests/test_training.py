@@ -6,11 +6,15 @@ import json
 import subprocess
 import sys
 
+import pytest
 import torch
 from omegaconf import OmegaConf
 
 from losses.networks import make_actor_critic
 from pipeline.runs.training import deploy_trained
+
+pytestmark = pytest.mark.slow  # starts training or ROS processes
+
 
 
 def train(*overrides, timeout=600):
