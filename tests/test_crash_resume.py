@@ -24,7 +24,6 @@ MINUTES = 1.0  # 600 RL steps of driving: one battery long enough for the whole 
 RUN = ["controller=pp", f"minutes={MINUTES}", "baseline=false", "sac.warmup_frames=32", "sac.batch_size=32",
        "checkpoint_every_min=0.05", "deploy_cfg.clean_laps=1", "deploy_cfg.max_laps=1"]
 HOLD_BACK = 9 + 3  # transitions the write transforms hold at any time (HDRA: N - 1, then n-step: n)
-KINDS = ("main", "acting", "trainer", "group")
 SEED = 20261216
 
 
