@@ -49,7 +49,7 @@ def test_a_full_disk_during_a_write_keeps_the_last_checkpoint(tmp_path, monkeypa
     save_checkpoint(path, actor, loss, updater, None, {"n": 1})
     real_save = torch.save
 
-    def full_disk(obj, f, *a, **k):
+    def full_disk(_obj, f, *a, **k):
         real_save({"partial": True}, f)  # some bytes reached the file, then the disk was full
         raise OSError(errno.ENOSPC, "No space left on device")
 
