@@ -21,3 +21,12 @@ def c_track(turbo):
 @pytest.fixture(scope="session")
 def y_track(turbo):
     return load_track("y_track", tires=turbo)
+
+
+def pytest_terminal_summary(terminalreporter, config):
+    """The fault-injection test's kills, listed in the output of every run that ran it."""
+    log = getattr(config, "fault_injection_log", None)
+    if log:
+        terminalreporter.section("fault injection: kills and resumes (tests/test_crash_resume.py)")
+        for line in log:
+            terminalreporter.write_line(line)

@@ -331,8 +331,11 @@ def test_async_weights_synced_and_buffer_filled(async_run):
         assert same, "acting policy != last pushed weights"
         assert moved, "acting policy still has its initial weights"
     assert (run_dir / "train_metrics.csv").exists()
-    assert (run_dir / "buffer" / "storage" / "storage_metadata.json").exists() or \
-        (run_dir / "buffer" / "buffer_metadata.json").exists()
+    # what the run wrote is on disk: a buffer opened on its directory finds every transition
+    from collectors.buffer import make_replay_buffer, make_write_transforms, recover_buffer
+
+    again = make_replay_buffer(20_000, run_dir / "buffer", make_write_transforms(), existsok=True)
+    assert recover_buffer(again, run_dir / "buffer") == (summary["buffer_len"], 0)
     m = summary["metrics"]
     assert math.isfinite(m["loss_qvalue"]) and m["alpha"] > 0
 

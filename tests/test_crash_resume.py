@@ -42,7 +42,7 @@ def kill_plan(seed: int = SEED) -> list[tuple[str, str, float]]:
     battery.insert(rng.randrange(len(battery)), ("trainer", "warm-up", rng.uniform(2, 12)))
     end = [("trainer", "training", rng.uniform(25, 45))] + [(kind, "end of battery", rng.uniform(5, 12))
                                                             for kind in ("main", "group")]
-    deployment = [(kind, "deployment", rng.uniform(0.0, 1.5)) for kind in ("group", "main")]
+    deployment = [(kind, "deployment", rng.uniform(0.0, 0.8)) for kind in ("group", "main")]
     return battery + end + deployment
 
 
@@ -116,7 +116,7 @@ def reach(proc: subprocess.Popen, run_dir: Path, hydra_dir: Path, point: str, at
         if point == "deployment":
             if deploying(run_dir):
                 time.sleep(at)
-                return proc.poll() is None, started
+                return proc.poll() is None and deploying(run_dir), started  # not done meanwhile
         elif deploying(run_dir):
             return False, started
         elif acting_started(hydra_dir):  # this start's control block is up
@@ -147,13 +147,14 @@ def recovered_buffer(hydra_dir: Path, proc: subprocess.Popen, timeout: float = 9
     raise AssertionError("the resumed run did not start its battery")
 
 
-def test_a_run_killed_again_and_again_resumes_to_the_end_with_its_transitions(tmp_path):
+def test_a_run_killed_again_and_again_resumes_to_the_end_with_its_transitions(tmp_path, request):
     """One run, killed by SIGKILL 12 times (the seeded plan: each process kind in warm-up and in
     training, the main process and the group at the end of the battery and in the deployment), each
     time resumed: it ends done, its battery driven to the same budget, with every transition written
     before a kill in the buffer of the next start."""
     run_dir = tmp_path / "run"
-    proc, hydra_dir, starts, kills, log = start(run_dir), run_dir, 1, [], []
+    proc, hydra_dir, starts, kills, log = start(run_dir), run_dir, 1, [], [f"seed {SEED}"]
+    request.config.fault_injection_log = log  # listed in the terminal summary (tests/conftest.py)
     in_buffer = 0  # transitions the buffer of the current start began with
     for kind, point, at in kill_plan():
         reached, started = reach(proc, run_dir, hydra_dir, point, at)
@@ -184,7 +185,6 @@ def test_a_run_killed_again_and_again_resumes_to_the_end_with_its_transitions(tm
                 # all but the held-back transitions of the killed start's steps are kept
                 assert recovered >= in_buffer + (counted - started) - HOLD_BACK - 1, "\n".join(log)
             in_buffer = recovered
-    print("\n".join(log))
     out = finish(proc)
     summary = read_summary(run_dir)
     assert proc.returncode == 0 and summary["status"] == "done", out[-4000:] + "\n".join(log)
