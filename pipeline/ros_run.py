@@ -30,7 +30,7 @@ from pipeline import train
 from pipeline.reporting.tables import format_table
 from pipeline.runs.config import policy_name
 from pipeline.runs.figures import LapProfile
-from pipeline.runs.training import deploy_trained
+from pipeline.runs.runner import deploy_trained
 
 log = logging.getLogger("pipeline.ros_run")
 

@@ -4,7 +4,7 @@
     python -m pipeline.train controller=pp track=y_track tires=tpu seed=1 minutes=20
     python -m pipeline.train controller=none batteries=3      # E2E, three batteries, deployed after each
     python -m pipeline.train transfer_track=y_track batteries=2   # C-track, then zero-shot and few-shot on the Y-track
-    python -m pipeline.train resume=runs/<run dir>            # one more battery on the same run
+    python -m pipeline.train resume=runs/<run dir>            # go on: an interrupted run, or one more battery
     python -m pipeline.train -m +experiment=seeds             # one of the paper's sweeps (conf/experiment/)
 
 The run directory holds the config, ``events.csv`` (every lap and violation of training),
@@ -17,32 +17,31 @@ rewritten after every stage, plus the figures. A run that raises leaves ``failur
 A fresh run's config is checked first (``pipeline.runs.validate``): bad input (a config value, a track,
 raceline or tire file) ends in one line on stderr, ``pipeline.train: <problem>``, and exit status 2,
 before any process starts, leaving no run directory behind.
+
+Where things happen, top to bottom: ``pipeline.runs.runner`` opens (or resumes) the run and drives
+its stages; a battery is ``pipeline.learner.orchestrator.run_async`` (the acting process:
+``collectors.env_factory.make_env`` over ``rl_env.env.RacingEnv``; the training process:
+``pipeline.learner.trainer.train_loop``, whose update is ``losses.updater.SACUpdater.step``); a
+deployment is ``pipeline.runs.protocol``.
 """
 from __future__ import annotations
 
 import logging
 import multiprocessing
 import os
-import sys
-import time
 from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from hydra.errors import HydraException
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import OmegaConfBaseException
 
-from collectors.shared_state import RunDirBusy
-from envs.tracks import TrackFileError
-from envs.world import ConfigError
-from pipeline.learner.checkpoint import CheckpointError
 from pipeline.reporting.tables import format_table
 from pipeline.runs.config import baseline_config, policy_name
 from pipeline.runs.directory import read_events, write_failure
+from pipeline.runs.errors import INPUT_ERRORS, input_error, one_line, remove_unused_run_dir
 from pipeline.runs.figures import plot_training
-from pipeline.runs.training import open_run, run
+from pipeline.runs.runner import open_run, run
 from pipeline.runs.validate import validate_train_config
 
 log = logging.getLogger("pipeline.train")
@@ -84,48 +83,6 @@ def start_processes_as_a_plain_run() -> None:
         multiprocessing.set_start_method("spawn", force=True)
 
 
-# errors of the input (config, files, command line): one line on stderr, exit status 2, no traceback
-INPUT_ERRORS = (ConfigError, TrackFileError, ValueError, FileNotFoundError, HydraException, OmegaConfBaseException,
-                RunDirBusy, CheckpointError)
-STARTED = time.time()  # before Hydra creates the run directory: what main may remove is younger
-HYDRA_FILES = {"config.yaml", "hydra.yaml", "overrides.yaml"}
-
-
-def one_line(e: BaseException) -> str:
-    """An exception's message on one line (Hydra's and OmegaConf's run over several)."""
-    lines = [ln.strip() for ln in str(e).splitlines()]
-    if "Config search path:" in lines:  # Hydra's missing-config message ends with its search path
-        lines = lines[:lines.index("Config search path:")]
-    return " ".join(ln for ln in lines if ln) or type(e).__name__
-
-
-def input_error(e: BaseException) -> None:
-    """Report a bad input the way a command does, and exit with status 2."""
-    print(f"pipeline.train: {one_line(e)}", file=sys.stderr)
-    raise SystemExit(2)
-
-
-def remove_unused_run_dir(run_dir: Path) -> None:
-    """Remove the directory Hydra created for this run when the run never started: only Hydra's own
-    files in it (``.hydra/`` and an empty log), none older than this process."""
-    try:
-        entries = list(run_dir.iterdir())
-        hydra_dir = run_dir / ".hydra"
-        log_files = [p for p in entries if p.suffix == ".log" and p.is_file()]
-        hydra_files = list(hydra_dir.iterdir()) if hydra_dir.is_dir() else []
-        if (any(p not in (hydra_dir, *log_files) for p in entries) or any(p.stat().st_size for p in log_files)
-                or any(p.name not in HYDRA_FILES or not p.is_file() for p in hydra_files)
-                or any(p.stat().st_mtime < STARTED - 1.0 for p in [run_dir, *log_files, *hydra_files])):
-            return
-        for p in hydra_files + log_files:
-            p.unlink()
-        if hydra_dir.is_dir():
-            hydra_dir.rmdir()
-        run_dir.rmdir()
-    except OSError:
-        pass  # leave it: removing it is a courtesy, not part of the run
-
-
 @hydra.main(config_path="../conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     start_processes_as_a_plain_run()
@@ -134,7 +91,7 @@ def main(cfg: DictConfig) -> None:
     sweep = hydra_cfg.mode == RunMode.MULTIRUN  # a sweep's job: failure.json, and the sweep goes on
     started = False
     try:
-        if not cfg.resume:  # a resumed run takes its saved config (pipeline.runs.training.open_run)
+        if not cfg.resume:  # a resumed run takes its saved config (pipeline.runs.runner.open_run)
             validate_train_config(OmegaConf.to_container(cfg, resolve=True))
         run_dir, cfg, summary = open_run(cfg, run_dir, list(HydraConfig.get().overrides.task))
         started = True

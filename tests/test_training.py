@@ -11,7 +11,7 @@ import torch
 from omegaconf import OmegaConf
 
 from losses.networks import make_actor_critic
-from pipeline.runs.training import deploy_trained
+from pipeline.runs.runner import deploy_trained
 
 pytestmark = pytest.mark.slow  # starts training or ROS processes
 

@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 
 from pipeline.reporting import aggregate
 from pipeline.reporting.aggregate import Deployment
-from pipeline.reporting.figures import plot_histograms, plot_training_band, plot_training_curves
+from pipeline.reporting.sweep_figures import plot_histograms, plot_training_band, plot_training_curves
 from pipeline.reporting.tables import fmt, format_table
 from pipeline.runs.config import baseline_config
 from pipeline.runs.directory import Run, find_runs

@@ -23,7 +23,7 @@ from pipeline.runs import stages
 from pipeline.runs.config import baseline_config, group_config, on_track, policy_name
 from pipeline.runs.directory import FAILURE, SUMMARY, read_json, write_json
 from pipeline.runs.figures import LapProfile
-from pipeline.runs.monitor import TrainingMonitor
+from pipeline.runs.progress import TrainingMonitor
 from pipeline.runs.protocol import deploy_policy, deterministic_policy, run_protocol, write_run
 from rl_env.factory import make_rl_env, make_world, rl_config
 
