@@ -128,7 +128,7 @@ def main() -> None:
               f"{r['driven_min']:.2f} | {r['buffer_len']} |")
     print(f"RSS growth battery 1 -> {len(rows)}: {100 * result['rss_growth']:+.1f} %; processes left "
           f"{len(result['processes_left'])}, open files left {len(result['open_files_left'])}, shared-memory files "
-          f"left {len(result['shm_files_left'])}; {result['wall_s']:.0f} s wall")
+          f"left {len(result['shm_files_left'])} {result['shm_files_left']}; {result['wall_s']:.0f} s wall")
 
 
 if __name__ == "__main__":

@@ -400,3 +400,46 @@ class RunDirLock:
         """In an acting or training process: keep ``children.lock`` open for the life of the process,
         so that a new run sees it (``children_pids``) until it has ended."""
         return open(Path(run_dir) / cls.CHILDREN, "a+")  # keep the reference: open while it lives
+
+
+class SemaphoreLedger:
+    """The POSIX semaphores (``/dev/shm/sem.mp-*``) multiprocessing creates for a run's shared buffer,
+    counters and collector. A normal exit unlinks them (multiprocessing's resource tracker); a SIGKILL
+    of the whole process group kills the tracker too, and they stay. The ledger notes the names a run
+    created (``record``) in its directory; the next start of that run directory removes those that no
+    live process maps (``clean``). Written by hand: multiprocessing has no recovery for them."""
+
+    def __init__(self, run_dir: Path | str):
+        self.path = Path(run_dir) / "semaphores.txt"
+
+    @staticmethod
+    def present() -> set[str]:
+        return {p.name for p in Path("/dev/shm").glob("sem.mp-*")} if Path("/dev/shm").is_dir() else set()
+
+    def record(self, before: set[str]) -> None:
+        """Note the semaphores created since ``before`` (a :meth:`present` taken earlier)."""
+        new = sorted(self.present() - before)
+        if new:
+            with open(self.path, "a") as f:
+                f.write("".join(name + "\n" for name in new))
+
+    def clean(self) -> int:
+        """Unlink the recorded semaphores of earlier starts that no live process maps; returns how many."""
+        if not self.path.is_file():
+            return 0
+        names = set(self.path.read_text().split()) & self.present()
+        mapped = set()
+        for maps in Path("/proc").glob("[0-9]*/maps"):
+            try:
+                mapped |= {line.rsplit("/", 1)[-1].strip() for line in maps.read_text().splitlines() if "/sem.mp-" in line}
+            except OSError:
+                continue
+        removed = 0
+        for name in names - mapped:
+            try:
+                os.unlink(Path("/dev/shm") / name)
+                removed += 1
+            except OSError:
+                pass
+        self.path.unlink()
+        return removed

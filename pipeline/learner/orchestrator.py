@@ -34,7 +34,7 @@ import torch
 
 from collectors.acting import ActingProcessDied, check_collector, make_collector, push_weights, stop_collector
 from collectors.buffer import make_replay_buffer, make_write_transforms, recover_buffer
-from collectors.shared_state import SharedCounters, SharedWeights
+from collectors.shared_state import SemaphoreLedger, SharedCounters, SharedWeights
 from losses.networks import make_actor_critic
 from pipeline.learner.checkpoint import CHECKPOINT_NAME, load_checkpoint
 from pipeline.learner.config import LearnerConfig
@@ -119,6 +119,10 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
     (run_dir / "learner_config.json").write_text(json.dumps(cfg.to_dict(), indent=1))
     torch.manual_seed(cfg.seed)
 
+    ledger = SemaphoreLedger(run_dir)
+    if removed := ledger.clean():
+        log.info("run_async: removed %d semaphores a killed earlier start left in /dev/shm", removed)
+    semaphores = ledger.present()
     counters = SharedCounters(run_dir / "control.bin", utd=cfg.algo.utd,
                               actor_max_lead=cfg.algo.max_lead_steps,
                               trainer_max_lead=cfg.trainer_max_lead,
@@ -151,6 +155,7 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
         counters.request_stop()
         stop_collector(collector)
         raise
+    ledger.record(semaphores)  # what a SIGKILL of the whole group would leave behind
     state = RunState(counters, collector, trainer, weights, run_dir, time.monotonic())
     log.info("run_async: acting pid %s, trainer pid %s, run dir %s",
              [p.pid for p in collector.procs], trainer.pid, run_dir)
@@ -162,10 +167,14 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
     poll = 0.02 if cfg.realtime else 0.01
     start_steps = counters.env_steps
     acting_error = None
+    late_record = time.monotonic() + 10.0  # the worker and the trainer create some semaphores after they start
     try:
         while True:
             counters.main_beat()
             now = time.monotonic()
+            if late_record is not None and now >= late_record:
+                ledger.record(semaphores)
+                late_record = None
             steps = counters.env_steps
             if total_env_steps is not None and steps - start_steps >= total_env_steps:
                 break

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import threading
 import time
 from pathlib import Path
 
@@ -27,6 +28,9 @@ class TrainingMonitor:
         self._events_read = 0
         self._t0 = time.time()
         self._last = (time.monotonic(), 0, 0)
+        # tqdm's default lock is a multiprocessing one: a named POSIX semaphore that a killed run would
+        # leave in /dev/shm; one process draws the bar, so a thread lock is all it needs
+        tqdm.set_lock(threading.RLock())
         self.bar = tqdm(total=round((budget_s - driven_before_s) / 60.0, 2), initial=0.0, unit="min",
                         desc="driving", bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} min [{elapsed}] {postfix}")
         self._driven0 = driven_before_s
