@@ -14,6 +14,7 @@ class Lap:
     violations: int  # boundary violations (entries into "outside") during the lap
     max_speed: float
     standing_start: bool  # the first lap from standstill is not a flying lap
+    filter_stops: int = 0  # heading-filter stops of the RL agent during the lap (each a recovery)
 
     @property
     def time(self) -> float:
@@ -21,7 +22,8 @@ class Lap:
 
     @property
     def clean(self) -> bool:
-        return self.violations == 0
+        """No boundary violation and no heading-filter stop: the lap the policy drove by itself."""
+        return self.violations == 0 and self.filter_stops == 0
 
     def as_row(self) -> dict:
         d = asdict(self)
@@ -48,6 +50,7 @@ class LapCounter:
         self._t_start = t
         self._t = t
         self._violations = 0
+        self._filter_stops = 0
         self._max_speed = 0.0
         self._outside = False
         self._standing = abs(speed) < 0.5
@@ -69,14 +72,20 @@ class LapCounter:
         t_cross = t - (t - t_prev) * (self._progress - self._next) / ds if ds > 0 else t
         lap = None
         if self._next > 0.0:
-            lap = Lap(len(self.laps), self._t_start, t_cross, time.time(), self._violations, self._max_speed, self._standing)
+            lap = Lap(len(self.laps), self._t_start, t_cross, time.time(), self._violations, self._max_speed, self._standing,
+                      self._filter_stops)
             self.laps.append(lap)
         self._next += self.length
         self._t_start = t_cross
         self._violations = 1 if self._outside else 0
+        self._filter_stops = 0
         self._max_speed = speed
         self._standing = abs(speed) < 0.5  # a lap started from (near) standstill is not a flying lap
         return lap
+
+    def filter_stop(self) -> None:
+        """The heading filter stopped the agent during the current lap: the lap is not clean."""
+        self._filter_stops += 1
 
     @property
     def progress(self) -> float:

@@ -140,7 +140,7 @@ class RacingEnv(gym.Env):
 
     def __init__(self, car: Car, track: Track, base: Controller | None, recovery: Controller, cfg: RLConfig,
                  events: EventLog | None = None, gate: StepGate | None = None, curricula: Curricula | None = None,
-                 curricula_file: Path | None = None, budget_s: float | None = None):
+                 curricula_file: Path | None = None, budget_s: float | None = None, frozen: bool = False):
         if cfg.mode == "residual" and base is None:
             raise ValueError("residual mode needs a base controller (controller=pp|map|ftg), or use mode=e2e")
         self.car, self.track, self.base, self.recovery, self.cfg = car, track, base, recovery, cfg
@@ -149,6 +149,7 @@ class RacingEnv(gym.Env):
         self.curricula = curricula or Curricula(cfg.psi_filter[0], cfg.e2e_alpha[0])
         self.curricula_file = curricula_file  # written at every change, so a checkpoint can include it
         self.budget_s = budget_s  # driving budget: past it, steps are truncated and the gate asked to stop
+        self.frozen = frozen  # a deployment: the curricula stay at their end-of-training values
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (cfg.obs_size,), np.float32)
         self.env_steps = 0
@@ -233,18 +234,23 @@ class RacingEnv(gym.Env):
         return tick
 
     def _on_lap(self, tick: Tick) -> None:
+        """A lap ended: the curricula move after a successful lap (no violation, no heading-filter
+        stop: ``lap.clean``): psi_filter widens by epsilon, the E2E speed limit rises after
+        ``e2e_clean_laps`` of them in a row. A deployment (``frozen``) changes nothing."""
         cur, c = self.curricula, self.cfg
         lap = tick.lap
-        cur.laps += 1
-        cur.psi_filter = min(cur.psi_filter + c.psi_filter_step, c.psi_filter[1])
-        cur.clean_streak = cur.clean_streak + 1 if lap.clean else 0
-        if c.mode == "e2e" and cur.clean_streak >= c.e2e_clean_laps:
-            cur.alpha = min(cur.alpha + c.e2e_alpha_step, c.e2e_alpha[1])
-            cur.clean_streak = 0
+        if not self.frozen:
+            cur.laps += 1
+            if lap.clean:
+                cur.psi_filter = min(cur.psi_filter + c.psi_filter_step, c.psi_filter[1])
+            cur.clean_streak = cur.clean_streak + 1 if lap.clean else 0
+            if c.mode == "e2e" and cur.clean_streak >= c.e2e_clean_laps:
+                cur.alpha = min(cur.alpha + c.e2e_alpha_step, c.e2e_alpha[1])
+                cur.clean_streak = 0
         self.events.write(wall_time=time.time(), sim_time=tick.state.t, env_step=self.env_steps, event="lap",
                           lap_time=f"{lap.time:.4f}", clean=int(lap.clean and not lap.standing_start),
                           max_speed=f"{lap.max_speed:.3f}", psi_filter=f"{cur.psi_filter:.4f}", alpha=cur.alpha)
-        if self.curricula_file:
+        if self.curricula_file and not self.frozen:
             cur.save(self.curricula_file)
 
     # --- gymnasium API ---------------------------------------------------------------------------------
@@ -352,17 +358,22 @@ class RacingEnv(gym.Env):
         terminated = stats.violation or stats.heading
         cur = self.curricula
         if stats.violation:
-            cur.violations += 1
-            cur.psi_filter = max(cur.psi_filter - self.cfg.psi_filter_step, self.cfg.psi_filter[0])
+            if not self.frozen:
+                cur.violations += 1
+                cur.psi_filter = max(cur.psi_filter - self.cfg.psi_filter_step, self.cfg.psi_filter[0])
             self.events.write(wall_time=time.time(), sim_time=self.car.now(), env_step=self.env_steps, event="violation",
                               psi_filter=f"{cur.psi_filter:.4f}", alpha=cur.alpha)
-            if self.curricula_file:
+            if self.curricula_file and not self.frozen:
                 cur.save(self.curricula_file)
+        elif stats.heading:  # the heading filter stopped the agent: the lap is not clean, a recovery follows
+            self.monitor.laps.filter_stop()
+            self.events.write(wall_time=time.time(), sim_time=self.car.now(), env_step=self.env_steps, event="filter",
+                              psi_filter=f"{cur.psi_filter:.4f}", alpha=cur.alpha)
         reward = -self.cfg.penalty if terminated else self.cfg.progress_gain * stats.progress
         self._needs_recovery = terminated or self._faulted
         over_budget = self.budget_s is not None and self.curricula.driven_s >= self.budget_s
         truncated = over_budget or self._faulted
-        if self.curricula_file and (truncated or self.env_steps % 50 == 0):
+        if self.curricula_file and not self.frozen and (truncated or self.env_steps % 50 == 0):
             cur.save(self.curricula_file)
         if over_budget and self.gate is not None:
             self.gate.request_stop()

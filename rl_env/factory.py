@@ -85,8 +85,9 @@ def make_world(cfg: Mapping, seed: int = 0, controller: Mapping | None = None) -
 
 
 def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=None, curricula: Curricula | None = None,
-                curricula_file: Path | None = None, budget_s: float | None = None) -> RacingEnv:
-    """The racing RL env of a full train/evaluate config: car, track, base and recovery controllers."""
+                curricula_file: Path | None = None, budget_s: float | None = None, frozen: bool = False) -> RacingEnv:
+    """The racing RL env of a full train/evaluate config: car, track, base and recovery controllers;
+    ``frozen`` for a deployment (curricula fixed at their end-of-training values)."""
     c = plain(cfg)
     rl = rl_config(c)
     if c["controller"]["name"] == "mpc" and rl.mode == "residual":
@@ -100,4 +101,4 @@ def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=No
     recovery = base if base is not None and base.uses_raceline else make_controller(c["recovery"], world.track,
                                                                                    world.vehicle, world.tires)
     return RacingEnv(world.car, world.track, base, recovery, rl, EventLog(events), gate, curricula, curricula_file,
-                     budget_s)
+                     budget_s, frozen)

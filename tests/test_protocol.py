@@ -60,7 +60,7 @@ def test_evaluate_cli_writes_summary_laps_and_figures(tmp_path):
                           f"hydra.run.dir={tmp_path}"], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     s = json.loads((tmp_path / "summary.json").read_text())
-    for key in ("t_min", "t_max", "t_mean", "sigma", "n_bound", "n_laps", "laps_clean"):
+    for key in ("t_min", "t_max", "t_mean", "sigma", "n_bound", "n_filter", "n_laps", "laps_clean"):
         assert key in s
     assert s["laps_clean"] == 3 and s["verdict"] == "ok" and 9.0 < s["t_mean"] < 11.0
     rows = (tmp_path / "laps.csv").read_text().splitlines()

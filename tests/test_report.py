@@ -96,12 +96,12 @@ def seeds_sweep(tmp_path) -> Path:
 def test_seed_rows_combined_row_and_pooled_baseline(seeds_sweep, tmp_path):
     md = report(seeds_sweep, tmp_path / "out")
     # per seed: the protocol's metrics (seed 0: its lap with a violation is not a clean lap but counts in n_bound)
-    assert row(md, "RL-MAP, seed 0")[1:7] == ["10.00", "10.20", "10.10", "0.100", "1", "4"]
-    assert row(md, "RL-MAP, seed 1")[1:7] == ["9.80", "10.30", "10.00", "0.265", "0", "3"]
+    assert row(md, "RL-MAP, seed 0")[1:8] == ["10.00", "10.20", "10.10", "0.100", "1", "0", "4"]
+    assert row(md, "RL-MAP, seed 1")[1:8] == ["9.80", "10.30", "10.00", "0.265", "0", "0", "3"]
     # combined: statistics over the six clean laps pooled, violations and laps summed, T averaged
     pooled = [10.0, 10.2, 10.1, 9.8, 9.9, 10.3]
-    assert row(md, "RL-MAP, combined")[1:9] == ["9.80", "10.30", f"{np.mean(pooled):.2f}",
-                                               f"{np.std(pooled, ddof=1):.3f}", "1", "7", "20.5", "ok"]
+    assert row(md, "RL-MAP, combined")[1:10] == ["9.80", "10.30", f"{np.mean(pooled):.2f}",
+                                                f"{np.std(pooled, ddof=1):.3f}", "1", "0", "7", "20.5", "ok"]
     baseline = [11.0, 11.1, 11.2, 11.3, 10.9, 11.0]
     assert row(md, "MAP baseline")[1:4] == ["10.90", "11.30", f"{np.mean(baseline):.2f}"]
     assert (tmp_path / "out" / "report.md").read_text() == md
@@ -150,9 +150,9 @@ def test_ablation_window_covers_the_last_minutes_of_driving_across_batteries(tmp
     make_run(root, "td1", config("none", seed=0, algo=(True, 1, False)), batteries=batteries[:1],
              events=[(110.0, 70.0, "lap", 13.0, 1), (111.0, 75.0, "violation", "", "")])
     md = report(root, tmp_path / "out")
-    assert row(md, "E2E, HDRA+TD3, Async")[1:8] == ["10.00", "11.00", "10.50", "0.707", "3.0", "1.0", "1"]
+    assert row(md, "E2E, HDRA+TD3, Async")[1:9] == ["10.00", "11.00", "10.50", "0.707", "3.0", "1.0", "0.0", "1"]
     # a 2-minute run: its whole driving is within the window
-    assert row(md, "E2E, TD1, Async")[1:8] == ["13.00", "13.00", "13.00", "—", "1.0", "1.0", "1"]
+    assert row(md, "E2E, TD1, Async")[1:9] == ["13.00", "13.00", "13.00", "—", "1.0", "1.0", "0.0", "1"]
     assert (tmp_path / "out" / "training_c_track_turbo.png").is_file()
 
 
@@ -171,7 +171,7 @@ def test_ablation_row_gives_the_seed_range_and_the_time_to_the_first_clean_lap(t
     md = report(root, tmp_path / "out")
     cells = row(md, "E2E")  # one arm: no algorithm in its name
     # seed 2 had no clean lap; range 11.5 - 10.5; first clean (1.0 + 2.5) / 2 min
-    assert cells[7:10] == ["3 (2 with clean laps)", "1.00", "1.8 (2)"]
+    assert cells[8:11] == ["3 (2 with clean laps)", "1.00", "1.8 (2)"]
 
 
 def test_transfer_training_window_and_first_clean_lap_are_on_the_transfer_track(tmp_path):
@@ -186,7 +186,7 @@ def test_transfer_training_window_and_first_clean_lap_are_on_the_transfer_track(
     assert "### c_track, turbo tires: training before the transfer" in md
     assert "### c_track, turbo tires: last" not in md
     y = md.index("### y_track, turbo tires: last")
-    assert row(md[y:], "RL-MAP")[1] == "7.50" and row(md[y:], "RL-MAP")[9] == "2.5 (1)"
+    assert row(md[y:], "RL-MAP")[1] == "7.50" and row(md[y:], "RL-MAP")[10] == "2.5 (1)"
 
 
 @pytest.mark.slow

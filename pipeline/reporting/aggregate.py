@@ -94,6 +94,8 @@ def combined(group: list[Deployment]) -> dict:
     ts = [d.metrics["T_min"] for d in group if d.metrics.get("T_min") is not None]
     return {**lap_time_stats([t for d in group for t in d.laps]),
             "n_bound": sum(d.metrics["n_bound"] for d in group), "n_laps": sum(d.metrics["n_laps"] for d in group),
+            "n_filter": None if any(d.metrics.get("n_filter") is None for d in group)
+            else sum(d.metrics["n_filter"] for d in group),
             "T_min": sum(ts) / len(ts) if ts else None,
             "verdict": "ok" if not capped else f"capped {capped}/{len(group)}"}
 
@@ -141,6 +143,7 @@ def training_window(run: Run, minutes: float = 3.0) -> dict:
     laps = [e for e in last if e["event"] == "lap"]
     firsts = [minutes for minutes, _, track in training_laps(run) if track == last_track(run)]
     return {"n_laps": len(laps), "n_bound": sum(e["event"] == "violation" for e in last),
+            "n_filter": sum(e["event"] == "filter" for e in last),
             "laps": [float(e["lap_time"]) for e in laps if e["clean"] == "1"],
             "first_clean_min": min(firsts) if firsts else None}
 
@@ -154,5 +157,6 @@ def window_row(windows: list[dict]) -> dict:
     firsts = [w["first_clean_min"] for w in windows if w.get("first_clean_min") is not None]
     return {**lap_time_stats([t for w in windows for t in w["laps"]]),
             "n_laps_mean": sum(w["n_laps"] for w in windows) / n, "n_bound_mean": sum(w["n_bound"] for w in windows) / n,
+            "n_filter_mean": sum(w.get("n_filter", 0) for w in windows) / n,
             "seed_range": max(means) - min(means) if len(means) > 1 else None, "seeds_with_laps": len(means),
             "first_clean_mean": sum(firsts) / len(firsts) if firsts else None, "first_clean_n": len(firsts)}

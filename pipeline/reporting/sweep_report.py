@@ -101,15 +101,16 @@ def deployment_section(deps: list[Deployment], base_of: dict[str, str], out: Pat
 def window_table(heading: str, arms: dict[str, list[dict]]) -> list[str]:
     """The last-minutes table of one condition: a row per arm from its seeds' windows."""
     lines = [heading,
-             "| Run | t_min [s] | t_max [s] | t_μ [s] | σ [s] | n_laps,μ | n_bound,μ | seeds | seed range [s] "
+             "| Run | t_min [s] | t_max [s] | t_μ [s] | σ [s] | n_laps,μ | n_bound,μ | n_filter,μ | seeds | seed range [s] "
              "| first clean [min] |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for arm, ws in sorted(arms.items()):
         m = aggregate.window_row(ws)
         first = f"{m['first_clean_mean']:.1f} ({m['first_clean_n']})" if m["first_clean_n"] else "—"
         seeds = f"{len(ws)}" if m["seeds_with_laps"] == len(ws) else f"{len(ws)} ({m['seeds_with_laps']} with clean laps)"
         lines.append(f"| {arm} | {fmt(m['t_min'])} | {fmt(m['t_max'])} | {fmt(m['t_mean'])} | {fmt(m['sigma'], 3)} | "
-                     f"{m['n_laps_mean']:.1f} | {m['n_bound_mean']:.1f} | {seeds} | {fmt(m['seed_range'])} | {first} |")
+                     f"{m['n_laps_mean']:.1f} | {m['n_bound_mean']:.1f} | {m['n_filter_mean']:.1f} | {seeds} | "
+                     f"{fmt(m['seed_range'])} | {first} |")
     return lines
 
 

@@ -8,11 +8,14 @@ def fmt(value: float | None, digits: int = 2) -> str:
 
 
 def format_table(rows: list[tuple[str, dict]], title: str = "") -> str:
-    """Markdown table in the paper's layout (t_min, t_max, t_mu, sigma, n_bound, T)."""
+    """Markdown table in the paper's layout (t_min, t_max, t_mu, sigma, n_bound, T), with n_filter (the
+    heading-filter stops; "—" for deployments from before they were counted)."""
     lines = [title] if title else []
-    lines += ["| Ctrl. | t_min [s] | t_max [s] | t_μ [s] | σ [s] | n_bound | n_laps | T [min] | verdict |",
-              "|---|---|---|---|---|---|---|---|---|"]
+    lines += ["| Ctrl. | t_min [s] | t_max [s] | t_μ [s] | σ [s] | n_bound | n_filter | n_laps | T [min] | verdict |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for name, m in rows:
+        n_filter = m.get("n_filter")
         lines.append(f"| {name} | {fmt(m['t_min'])} | {fmt(m['t_max'])} | {fmt(m['t_mean'])} | {fmt(m['sigma'], 3)} | "
-                     f"{m['n_bound']} | {m['n_laps']} | {fmt(m.get('T_min'), 1)} | {m.get('verdict', '')} |")
+                     f"{m['n_bound']} | {'—' if n_filter is None else n_filter} | {m['n_laps']} | "
+                     f"{fmt(m.get('T_min'), 1)} | {m.get('verdict', '')} |")
     return "\n".join(lines)

@@ -55,11 +55,13 @@ def read_events(path: Path) -> list[dict]:
 
 
 def read_laps(path: Path) -> list[Lap]:
-    """The laps of a deployment's ``laps.csv`` (a lap with violations counts as one violation)."""
+    """The laps of a deployment's ``laps.csv`` (a lap with violations counts as one violation; files from
+    before the heading-filter column have no filter stops)."""
     with open(path) as f:
         return [Lap(index=int(r["lap"]), t_start=float(r["sim_time"]) - float(r["lap_time"]), t_end=float(r["sim_time"]),
                     wall_end=float(r["wall_time"]), violations=int(r["violation"]), max_speed=float(r["max_speed"]),
-                    standing_start=r["standing_start"] == "1") for r in csv.DictReader(f)]
+                    standing_start=r["standing_start"] == "1", filter_stops=int(r.get("filter_stops") or 0))
+                for r in csv.DictReader(f)]
 
 
 @dataclass

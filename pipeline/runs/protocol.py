@@ -70,7 +70,8 @@ def protocol_done(laps: list[Lap], clean_target: int, max_laps: int) -> bool:
 
 def deployment_metrics(laps: list[Lap], clean_target: int = 20) -> dict:
     """t_min, t_max, t_mean, sigma over the first ``clean_target`` clean flying laps; n_bound is the
-    number of boundary violations up to the last of them, n_laps the flying laps driven until then.
+    number of boundary violations up to the last of them, n_filter the heading-filter stops (each
+    ends its lap as not clean), n_laps the flying laps driven until then.
 
     The standing-start lap is not a flying lap and is left out. ``sigma`` is the sample standard
     deviation. With fewer clean laps than the target the statistics cover those there are and
@@ -80,7 +81,8 @@ def deployment_metrics(laps: list[Lap], clean_target: int = 20) -> dict:
     clean_idx = [i for i, lap in enumerate(flying) if lap.clean][:clean_target]
     upto = flying[: clean_idx[-1] + 1] if len(clean_idx) == clean_target else flying
     times = [flying[i].time for i in clean_idx]
-    return {**lap_time_stats(times), "n_bound": int(sum(lap.violations for lap in upto)), "n_laps": len(upto),
+    return {**lap_time_stats(times), "n_bound": int(sum(lap.violations for lap in upto)),
+            "n_filter": int(sum(lap.filter_stops for lap in upto)), "n_laps": len(upto),
             "laps_clean": len(times), "complete": len(times) == clean_target}
 
 
@@ -131,10 +133,11 @@ def deploy_policy(env: RacingEnv, act: Callable[[np.ndarray], np.ndarray], clean
 def write_laps_csv(path: Path, trace: Trace) -> None:
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["lap", "sim_time", "wall_time", "lap_time", "violation", "max_speed", "standing_start"])
+        w.writerow(["lap", "sim_time", "wall_time", "lap_time", "violation", "max_speed", "standing_start",
+                    "filter_stops"])
         for lap in trace.laps:
-            w.writerow([lap.index, f"{lap.t_end:.3f}", f"{lap.wall_end:.3f}", f"{lap.time:.4f}", int(not lap.clean),
-                        f"{lap.max_speed:.3f}", int(lap.standing_start)])
+            w.writerow([lap.index, f"{lap.t_end:.3f}", f"{lap.wall_end:.3f}", f"{lap.time:.4f}", int(lap.violations > 0),
+                        f"{lap.max_speed:.3f}", int(lap.standing_start), lap.filter_stops])
 
 
 def write_run(run_dir: Path, trace: Trace, metrics: dict, track: Track, label: str,

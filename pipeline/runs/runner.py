@@ -164,7 +164,7 @@ def deploy_trained(cfg: dict, run_dir: Path, checkpoint: Path, reference: LapPro
     deploy_cfg = {**cfg, "rl": {**cfg["rl"], "rl_rate_hz": d["rl_rate_hz"]}}
     curricula = run_dir / "curricula.json"
     env = make_rl_env(deploy_cfg, seed=cfg["seed"] + 2000,
-                      curricula=Curricula.load(curricula) if curricula.is_file() else None)
+                      curricula=Curricula.load(curricula) if curricula.is_file() else None, frozen=True)
     actor, _ = make_actor_critic(env.observation_space.shape[0], 2, tuple(cfg["sac"]["hidden"]), cfg["sac"]["activation"])
     load_checkpoint(checkpoint, actor=actor)
     trace, metrics = deploy_policy(env, deterministic_policy(actor), d["clean_laps"], d["max_laps"], d["max_time"])
