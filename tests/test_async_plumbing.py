@@ -224,37 +224,6 @@ def test_nstep_loss_target_hand_computed(tmp_path):
     assert torch.allclose(est, y, rtol=1e-5)
 
 
-def test_fast_loss_matches_sacloss():
-    from losses.networks import make_actor_critic
-    from losses.sac import FastSACLoss, batch_tensors
-    from tests.batches import random_batch
-
-    torch.manual_seed(0)
-    actor, qnet = make_actor_critic(OBS_DIM, ACT_DIM, HIDDEN)
-    loss = FastSACLoss(actor, qnet, gamma=0.96, alpha_init=0.7)
-    td = random_batch(256)
-    params = [p for p in loss.parameters() if p.requires_grad]
-    torch.manual_seed(1)
-    ref = loss(td.clone())
-    (ref["loss_actor"] + ref["loss_qvalue"] + ref["loss_alpha"]).backward()
-    g_ref = [p.grad.clone() for p in params]
-    for p in params:
-        p.grad = None
-    torch.manual_seed(1)
-    fast = loss.fast_loss(*batch_tensors(td))
-    fast[0].backward()
-    names = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy")
-    for k, v in zip(names, fast[1:]):
-        assert torch.allclose(v, ref[k].detach(), rtol=1e-5, atol=1e-6), k
-    for gr, p in zip(g_ref, params):
-        assert torch.allclose(p.grad, gr, rtol=1e-4, atol=1e-6)
-    # bf16 matmuls (fp32 masters): same losses within bf16 tolerance
-    torch.manual_seed(1)
-    bf = loss.fast_loss(*batch_tensors(td), compute_dtype=torch.bfloat16)
-    for k, v in zip(names, bf[1:]):
-        assert torch.allclose(v, ref[k].detach(), rtol=2e-2, atol=2e-2), k
-
-
 # ----------------------------------------------------------------------------------------------
 # processes: one run (spawn start-up is the expensive part), then the trainer is killed
 # ----------------------------------------------------------------------------------------------

@@ -47,12 +47,12 @@ def test_networks_use_the_activation(name, cls):
 
 
 # ----------------------------------------------------------------------------------------------
-# (b) the fused loss equals SACLoss.forward for other activations too
+# (b) the fused loss equals SACLoss.forward, for every activation
 # ----------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("activation", ["elu", "tanh"])
-def test_fast_loss_matches_sacloss_other_activation(activation):
-    """As tests/test_async_plumbing.py::test_fast_loss_matches_sacloss (ReLU): same seeds, same
-    random-number consumption, same tolerances, values and gradients."""
+@pytest.mark.parametrize("activation", ["relu", "elu", "tanh"])
+def test_fast_loss_matches_sacloss(activation):
+    """The fused loss (fp32) equals TorchRL's SACLoss.forward on a fixed batch: the same random-number
+    consumption, values and gradients; its bf16 path within bf16 tolerance."""
     from losses.networks import make_actor_critic
     from losses.sac import FastSACLoss, batch_tensors
     from tests.batches import random_batch
@@ -75,6 +75,11 @@ def test_fast_loss_matches_sacloss_other_activation(activation):
         assert torch.allclose(v, ref[k].detach(), rtol=1e-5, atol=1e-6), k
     for gr, p in zip(g_ref, params):
         assert torch.allclose(p.grad, gr, rtol=1e-4, atol=1e-6)
+    # bf16 matmuls (fp32 masters, the production path): same losses within bf16 tolerance
+    torch.manual_seed(1)
+    bf = loss.fast_loss(*batch_tensors(td), compute_dtype=torch.bfloat16)
+    for k, v in zip(NAMES, bf[1:]):
+        assert torch.allclose(v, ref[k].detach(), rtol=2e-2, atol=2e-2), k
 
 
 # ----------------------------------------------------------------------------------------------

@@ -64,7 +64,7 @@ def test_evaluate_cli_writes_summary_laps_and_figures(tmp_path):
         assert key in s
     assert s["laps_clean"] == 3 and s["verdict"] == "ok" and 9.0 < s["t_mean"] < 11.0
     rows = (tmp_path / "laps.csv").read_text().splitlines()
-    assert rows[0] == "lap,sim_time,wall_time,lap_time,violation,max_speed,standing_start" and len(rows) == 5
+    assert rows[0] == "lap,sim_time,wall_time,lap_time,violation,max_speed,standing_start,filter_stops" and len(rows) == 5
     for png in ("trajectory.png", "speed_profile.png", "time_delta.png", "lap_times.png"):
         assert (tmp_path / png).stat().st_size > 10_000
     assert "| MAP |" in out.stdout
