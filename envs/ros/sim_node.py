@@ -118,6 +118,10 @@ class SimBridge:
             wait = wall0 + t / self.rate - time.monotonic()
             if wait > 0:
                 time.sleep(wait)
+            elif wait < -MAX_LAG_S and self._clock_pub is not None:
+                # stalled (a busy computer) while /clock is the time: go on from now instead of racing to catch up,
+                # so /clock never runs faster than `rate`; on the wall clock the stamps must stay wall time
+                wall0 -= wait
             odom_due, scan_due = t_odom <= t + 1e-9, t_scan <= t + 1e-9
             self.step(t, odom_due, scan_due)
             k_odom += odom_due
@@ -125,6 +129,9 @@ class SimBridge:
 
     def close(self) -> None:
         self._ros.close()
+
+
+MAX_LAG_S = 0.05  # s of wall time the node may fall behind its schedule before it drops the lag (/clock mode)
 
 
 def write_stats(path: Path, stats: dict) -> None:

@@ -14,8 +14,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from collectors.buffer import make_write_transforms
 from collectors.shared_state import RunDirLock
-from envs.world import ConfigError
 from collectors.transforms import HDRA
+from envs.world import ConfigError
 from losses.networks import make_actor_critic
 from pipeline.learner import LearnerConfig, load_checkpoint, run_async, run_sync
 from pipeline.learner.checkpoint import previous
