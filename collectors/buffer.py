@@ -192,9 +192,9 @@ def recover_buffer(rb: ReplayBuffer, scratch_dir: Path | str) -> tuple[int, int]
     it holds: every row the acting process finished writing, whether or not the length was saved
     since. Returns (rows kept, rows dropped).
 
-    TorchRL saves the length and the cursor only on ``dumps`` (here every few minutes and at a clean
-    exit), so after a kill its metadata is stale or missing while the memmap files hold every
-    transition written. Rows are written in order from row 0; a written row has
+    TorchRL saves the length and the cursor only on ``dumps``, which a killed process never reaches,
+    while the memmap files hold every transition written; so a resume, after a kill or a clean stop
+    alike, counts the rows in the files. Rows are written in order from row 0; a written row has
     ``steps_to_next_obs >= 1`` (MultiStepTransform writes 1..n) and non-zero observations (a racing
     observation is never all zeros: the look-ahead points lie ahead of the car), an unwritten one is
     all zeros. A torn last write (some keys written, others not) is dropped and counted.

@@ -35,7 +35,10 @@ TensorDict with a seqlock version (odd while being written), so a reader never g
 from __future__ import annotations
 
 import atexit
+import fcntl
+import json
 import os
+import sys
 import tempfile
 import time
 import warnings
@@ -350,10 +353,6 @@ class RunDirLock:
         self._f = None
 
     def acquire(self, children_wait_s: float = 3 * MAIN_GONE_S) -> "RunDirLock":
-        import fcntl
-        import json
-        import sys
-
         path = self.run_dir / self.MAIN
         try:
             f = open(path, "a+")
@@ -363,9 +362,12 @@ class RunDirLock:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             f.seek(0)
-            holder = f.read().strip() or "{}"
+            holder = f.read()
             f.close()
-            info = json.loads(holder) if holder.startswith("{") else {}
+            try:
+                info = json.loads(holder)
+            except ValueError:  # the holder was writing it just then
+                info = {}
             raise RunDirBusy(f"the run directory {self.run_dir} is in use by pid {info.get('pid', '?')} "
                              f"({info.get('command', 'another run')}, since {info.get('started', '?')})") from None
         deadline = time.monotonic() + children_wait_s

@@ -18,11 +18,16 @@ from controllers.base import Controller
 from envs.car import Car
 from envs.sim import TireParams, VehicleParams
 from envs.tracks import Track
-from envs.world import from_mapping, make_car, make_tires, make_track, make_vehicle, plain
+from envs.world import ConfigError, from_mapping, make_car, make_tires, make_track, make_vehicle, plain
 from rl_env.env import Curricula, EventLog, RacingEnv, RLConfig
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 E2E_CONTROLLER = "none"  # controller=none: no base controller, end-to-end learning
+
+
+def config_options(group: str) -> list[str]:
+    """The built-in options of a config group (``conf/<group>/*.yaml``)."""
+    return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
 
 
 def is_e2e(cfg: Mapping) -> bool:
@@ -84,21 +89,32 @@ def make_world(cfg: Mapping, seed: int = 0, controller: Mapping | None = None) -
     return World(tires, track, vehicle, car, base)
 
 
+def check_residual_base(cfg: Mapping) -> None:
+    """The MPC is a reference controller, not a residual base: its constraints fight the residual."""
+    c = plain(cfg)
+    if c["controller"]["name"] == "mpc" and rl_config(c).mode == "residual":
+        raise ConfigError("controller=mpc: MPC is a reference controller, not a residual base (its constraints fight "
+                          "the residual); use controller=pp|map|ftg")
+
+
+def make_recovery(cfg: Mapping, base: Controller | None, track: Track, vehicle: VehicleParams,
+                  tires: TireParams) -> Controller:
+    """The controller that drives back after a terminal: the base itself when it follows the raceline
+    (the paper's state machine), else ``cfg['recovery']``. FTG only reacts to the LiDAR: facing the wrong
+    way it drives the track backwards, and off the track it follows the open space, so it would never
+    realign. E2E has no base at all."""
+    if base is not None and base.uses_raceline:
+        return base
+    return make_controller(plain(cfg)["recovery"], track, vehicle, tires)
+
+
 def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=None, curricula: Curricula | None = None,
                 curricula_file: Path | None = None, budget_s: float | None = None, frozen: bool = False) -> RacingEnv:
     """The racing RL env of a full train/evaluate config: car, track, base and recovery controllers;
     ``frozen`` for a deployment (curricula fixed at their end-of-training values)."""
     c = plain(cfg)
-    rl = rl_config(c)
-    if c["controller"]["name"] == "mpc" and rl.mode == "residual":
-        raise ValueError("MPC is a reference controller, not a residual base (its constraints fight the residual); "
-                         "use controller=pp|map|ftg")
+    check_residual_base(c)
     world = make_world(c, seed=seed)
-    base = world.controller
-    # The base drives back after a terminal (the paper's state machine) when it follows the raceline;
-    # FTG only reacts to the LiDAR: facing the wrong way it drives the track backwards, and off the
-    # track it follows the open space, so it would never realign. E2E has no base at all.
-    recovery = base if base is not None and base.uses_raceline else make_controller(c["recovery"], world.track,
-                                                                                   world.vehicle, world.tires)
-    return RacingEnv(world.car, world.track, base, recovery, rl, EventLog(events), gate, curricula, curricula_file,
-                     budget_s, frozen)
+    recovery = make_recovery(c, world.controller, world.track, world.vehicle, world.tires)
+    return RacingEnv(world.car, world.track, world.controller, recovery, rl_config(c), EventLog(events), gate,
+                     curricula, curricula_file, budget_s, frozen)

@@ -20,7 +20,7 @@ from typing import Sequence
 import gymnasium as gym
 
 from envs.car import CarFault
-from rl_env.factory import CONF_DIR, E2E_CONTROLLER, default_config, make_rl_env, rl_config
+from rl_env.factory import E2E_CONTROLLER, config_options, default_config, make_rl_env, rl_config
 
 RESIDUAL_ID = "f1tenth/Residual-v0"
 E2E_ID = "f1tenth/E2E-v0"
@@ -36,11 +36,6 @@ class StopCarOnClose(gym.Wrapper):
         except CarFault:
             pass  # a car in a fault has already stopped itself
         super().close()
-
-
-def options(group: str) -> list[str]:
-    """The options of a config group of ``conf/`` (its YAML files)."""
-    return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
 
 
 def _choice(env_id: str, group: str, value: str | None, choices: Sequence[str], what: str | None = None) -> list[str]:
@@ -78,16 +73,16 @@ def make_residual_env(controller: str | None = None, track: str | None = None, t
                       overrides: Sequence[str] = (), seed: int | None = None,
                       render_mode: str | None = None) -> gym.Env:
     """``f1tenth/Residual-v0``: the residual policy on top of a base ``controller`` (pp, map, ftg)."""
-    bases = [c for c in options("controller") if c not in NOT_A_RESIDUAL_BASE]
+    bases = [c for c in config_options("controller") if c not in NOT_A_RESIDUAL_BASE]
     named = (_choice(RESIDUAL_ID, "controller", controller, bases, "residual base controller")
-             + _choice(RESIDUAL_ID, "track", track, options("track"))
-             + _choice(RESIDUAL_ID, "tires", tires, options("tires")))
+             + _choice(RESIDUAL_ID, "track", track, config_options("track"))
+             + _choice(RESIDUAL_ID, "tires", tires, config_options("tires")))
     return _make(RESIDUAL_ID, named, overrides, seed, render_mode, "residual")
 
 
 def make_e2e_env(track: str | None = None, tires: str | None = None, overrides: Sequence[str] = (),
                  seed: int | None = None, render_mode: str | None = None) -> gym.Env:
     """``f1tenth/E2E-v0``: end to end (``controller=none``), the speed curriculum, PP recovering."""
-    named = ([f"controller={E2E_CONTROLLER}"] + _choice(E2E_ID, "track", track, options("track"))
-             + _choice(E2E_ID, "tires", tires, options("tires")))
+    named = ([f"controller={E2E_CONTROLLER}"] + _choice(E2E_ID, "track", track, config_options("track"))
+             + _choice(E2E_ID, "tires", tires, config_options("tires")))
     return _make(E2E_ID, named, overrides, seed, render_mode, "e2e")

@@ -109,7 +109,7 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
     transition written before (``collectors.buffer.recover_buffer``); ``lock_dir``: the run directory
     the trainer holds (``collectors.shared_state.RunDirLock``).
     ``on_tick(state)``: called every orchestrator tick (~10 ms) with a :class:`RunState`
-    (e.g. ``state.counters.request_checkpoint()``, ``state.counters.request_stop()``).
+    (e.g. ``state.counters.request_stop()``).
     Returns a summary dict (counts, rates, trainer death report, paths), also written to
     ``run_dir/summary.json``.
     """

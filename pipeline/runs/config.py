@@ -5,15 +5,14 @@ from __future__ import annotations
 
 from omegaconf import OmegaConf
 
-from rl_env.factory import CONF_DIR, is_e2e
+from rl_env.factory import CONF_DIR, config_options, is_e2e
 
 
 def group_config(group: str, name: str) -> dict:
     """A built-in option of a config group (``conf/<group>/<name>.yaml``) as a plain dict."""
     path = CONF_DIR / group / f"{name}.yaml"
     if not path.is_file():
-        options = sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
-        raise ValueError(f"{group}={name!r} is not a built-in option; choose one of {options}")
+        raise ValueError(f"{group}={name!r} is not a built-in option; choose one of {config_options(group)}")
     return OmegaConf.to_container(OmegaConf.load(path), resolve=True)  # type: ignore[return-value]
 
 

@@ -20,7 +20,7 @@ from losses.config import SACConfig
 from losses.networks import ACTIVATIONS
 from losses.updater import MODES
 from pipeline.learner.config import AlgoConfig
-from rl_env.factory import CONF_DIR, E2E_CONTROLLER, make_controller, rl_config
+from rl_env.factory import E2E_CONTROLLER, check_residual_base, config_options, make_controller, make_recovery, rl_config
 
 MISSING = "???"  # OmegaConf's mandatory value, left as this string by to_container(resolve=True)
 LOGGERS = ("csv", "tensorboard")
@@ -106,10 +106,6 @@ def missing_values(node: Any, prefix: str = "") -> list[str]:
     return [prefix[:-1]] if node == MISSING else []
 
 
-def builtin_options(group: str) -> tuple[str, ...]:
-    return tuple(sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml")))
-
-
 def check_run(cfg: Mapping) -> None:
     number(cfg, "seed", lambda v: v >= 0, ">= 0 (the run's random seed)", integer=True)
     number(cfg, "minutes", lambda v: v > 0, "> 0 (minutes of driving per battery)")
@@ -122,7 +118,7 @@ def check_run(cfg: Mapping) -> None:
     if transfer is not None and transfer not in BUILTIN_TRACKS:
         raise bad("transfer_track", transfer, f"must be a built-in track ({', '.join(BUILTIN_TRACKS)}) or null")
     refs = get(cfg, "references")
-    controllers = tuple(c for c in builtin_options("controller") if c != E2E_CONTROLLER)
+    controllers = tuple(c for c in config_options("controller") if c != E2E_CONTROLLER)
     if not isinstance(refs, list) or any(r not in controllers for r in refs):
         raise bad("references", refs, f"must be a list of built-in controllers ({', '.join(controllers)})")
 
@@ -204,14 +200,11 @@ def check_world(cfg: Mapping) -> None:
     track = make_track(get(cfg, "track"), tires)
     vehicle = make_vehicle(env)
     ctrl = get(cfg, "controller")
-    rl = rl_config(cfg)
-    if ctrl.get("name") == "mpc" and rl.mode == "residual":
-        raise bad("controller", "mpc", "MPC is a reference controller, not a residual base; use controller=pp|map|ftg")
+    check_residual_base(cfg)
     base = None
     if ctrl.get("name") not in (E2E_CONTROLLER, "mpc"):  # MPC: CasADi would build its solver, seconds; none: E2E
         base = make_controller(ctrl, track, vehicle, tires)
-    if base is None or not base.uses_raceline:
-        make_controller(get(cfg, "recovery"), track, vehicle, tires)
+    make_recovery(cfg, base, track, vehicle, tires)
 
 
 def validate_train_config(cfg: dict) -> None:
