@@ -123,6 +123,20 @@ def test_every_experiment_composes_and_sweeps_what_the_paper_does(composed):
     assert list(composed("+variant=c_track_tpu", "seed=2", "+experiment=seeds").references) == []  # MPC once per condition
 
 
+# The paper's T column (minutes of training per condition, Tables 4-6); the ablation drives 40 min.
+PAPER_T = {("controllers", "rl_map"): 20.4, ("controllers", "rl_pp"): 28.2, ("controllers", "rl_ftg"): 34.8,
+           ("controllers", "e2e_3_batteries"): 27.3, ("seeds", "c_track_turbo"): 21.0, ("seeds", "c_track_tpu"): 33.1,
+           ("seeds", "y_track_turbo"): 22.6, ("ablation", "td1_async"): 40.0}
+
+
+@pytest.mark.parametrize("experiment,variant", sorted(PAPER_T))
+def test_battery_lengths_follow_the_papers_T_and_minutes_overrides(composed, experiment, variant):
+    assert composed(f"+variant={variant}", f"+experiment={experiment}").minutes == PAPER_T[experiment, variant]
+    assert composed(f"+variant={variant}", f"+experiment={experiment}", "minutes=5").minutes == 5
+    assert composed("+experiment=transfer").minutes == 20.3  # one length per run: the mean of 21.0 and 19.6
+    assert composed().minutes == 20.0  # the default command: one 20-minute battery
+
+
 def test_local_launcher_caps_parallel_runs_to_the_cores(composed):
     launcher = instantiate(composed("+experiment=seeds").hydra.launcher)
     assert type(launcher).__name__ == "JoblibLauncher"

@@ -8,7 +8,8 @@
 defaults:
   - override /controller: map
 
-minutes: 20.0
+# minutes: each condition's battery is the paper's T for it (conf/variant/), not set here: a value here
+# would override the variant's
 references: ${oc.select:references_by_seed.s${seed},${references_by_seed.others}}
 references_by_seed:
   s0: [mpc]

@@ -10,7 +10,7 @@ defaults:
   - override /track: c_track
   - override /tires: turbo
 
-minutes: 20.0
+minutes: 20.3   # the paper's T: 21.0 min on the C-track (Table 5), 19.6 min few-shot (Table 6); one length per run, their mean
 batteries: 2
 transfer_track: y_track
 
