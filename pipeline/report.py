@@ -22,6 +22,7 @@ directories are gone, goes into it as it was generated):
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -39,7 +40,9 @@ def main() -> None:
     ap.add_argument("--markdown", type=Path, default=None, help="the Markdown file (default <out>/report.md)")
     ap.add_argument("--window-min", type=float, default=3.0, help="minutes at the end of training the training table covers")
     ap.add_argument("--title", default=None)
-    ap.add_argument("--reading", type=Path, default=None, help="a Markdown file with the reading of the numbers, appended")
+    ap.add_argument("--reading", type=Path, default=None,
+                    help="the hand-written reading of these tables (a Markdown file), linked from the report, never copied "
+                         "into it: a generated file holds only what its generator computed")
     args = ap.parse_args()
     if len(args.sweeps) > 1 and args.out is None:
         ap.error("--out is required with several sweeps")
@@ -53,12 +56,20 @@ def main() -> None:
             md = combine(parts, args.markdown or out / "report.md", args.title, command)
     except (FileNotFoundError, ValueError) as e:
         raise SystemExit(f"pipeline.report: {e}") from None
-    if args.reading:
-        md = md.rstrip() + "\n\n" + args.reading.read_text().strip() + "\n"
     markdown = args.markdown or out / "report.md"
+    if args.reading:
+        if not args.reading.is_file():
+            raise SystemExit(f"pipeline.report: --reading {args.reading}: no such file")
+        md = md.rstrip() + "\n\n" + reading_link(args.reading, markdown) + "\n"
     markdown.parent.mkdir(parents=True, exist_ok=True)
     markdown.write_text(md)
     print(md)
+
+
+def reading_link(reading: Path, markdown: Path) -> str:
+    """The line that points from a generated report to its hand-written reading."""
+    rel = os.path.relpath(reading.resolve(), markdown.resolve().parent)
+    return f"The reading of these tables (hand-written, it quotes them by section): [{rel}]({rel})."
 
 
 if __name__ == "__main__":

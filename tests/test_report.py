@@ -203,12 +203,17 @@ def test_several_sweeps_make_one_markdown_file_whose_figures_resolve(seeds_sweep
     make_run(other, "pp", config("pp"), [("1 battery", "c_track", "deploy", [(9.5, 0)] * 3, 20.0)],
              [("pp", "c_track", "baseline", [(10.6, 0)] * 3)])
     markdown = tmp_path / "docs" / "RESULTS.md"
+    reading = tmp_path / "notes" / "reading.md"
+    reading.parent.mkdir()
+    reading.write_text("# Reading\n\nRL-MAP is 9.9 % faster than MAP (a hand-written number).\n")
     out = subprocess.run([sys.executable, "-m", "pipeline.report", str(seeds_sweep), str(other), "--out",
-                          str(tmp_path / "figures"), "--markdown", str(markdown), "--title", "Results"],
-                         capture_output=True, text=True)
+                          str(tmp_path / "figures"), "--markdown", str(markdown), "--title", "Results",
+                          "--reading", str(reading)], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     md = markdown.read_text()
     assert md.startswith("# Results") and md.count("\n## Report: ") == 2
+    # The hand-written reading is linked, not copied: the generated file holds only what the generator computed.
+    assert "9.9 %" not in md and md.rstrip().endswith("[../notes/reading.md](../notes/reading.md).")
     assert "| RL-MAP, combined |" in md and "| RL-PP |" in md and "| PP baseline |" in md
     links = [line.split("](")[1].rstrip(")") for line in md.splitlines() if line.startswith("![")]
     assert links and all((markdown.parent / link).is_file() for link in links)
