@@ -13,7 +13,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from envs.car import Car
 from envs.sim import LidarConfig, SimCar, SimEffects, TireParams, VehicleParams
-from envs.tracks import Track, load_track
+from envs.tracks import RACELINE_SPEEDS, Track, load_track
 
 
 def plain(cfg: Any) -> dict:
@@ -46,8 +46,13 @@ def make_tires(cfg: Mapping) -> TireParams:
 
 def make_track(cfg: Mapping, tires: TireParams) -> Track:
     c = plain(cfg)
+    speeds = c.get("raceline_speeds", "replan")
+    if speeds not in RACELINE_SPEEDS:
+        raise ConfigError(f"track.raceline_speeds={speeds}: must be one of {', '.join(RACELINE_SPEEDS)} "
+                          "(replan: the raceline file's speed profile for the tires; file: its own speeds)")
     return load_track(c["name"], centerline=c.get("centerline"), raceline=c.get("raceline"), tires=tires,
-                      raceline_margin=c.get("raceline_margin", 0.3), planning_margin=c.get("planning_margin", 0.85))
+                      raceline_margin=c.get("raceline_margin", 0.3), planning_margin=c.get("planning_margin", 0.85),
+                      raceline_speeds=speeds)
 
 
 def make_vehicle(env_cfg: Mapping) -> VehicleParams:

@@ -157,8 +157,8 @@ def test_open_track_is_rejected(tmp_path):
 
 
 def test_self_intersecting_boundary_is_rejected(tmp_path):
-    # a circle of radius 1.5 m with 2 m half-widths: the inner boundary folds over itself
-    with pytest.raises(TrackFileError, match="left boundary folds over itself.*half-width 2.00 m > turn radius 1.5"):
+    # a circle of radius 1.5 m with 2 m half-widths: the inner boundary folds over itself, too far to clip
+    with pytest.raises(TrackFileError, match=r"left boundary folds over itself.*half-width 2\.00 m is 1\.3\d x the turn radius 1\.[45]"):
         load_track("tight", centerline=write(tmp_path, circle_csv(r=1.5, w=2.0)))
     # a figure-eight centreline crosses itself
     t = np.linspace(0, 2 * np.pi, 80, endpoint=False)

@@ -5,3 +5,4 @@ centerline: ???
 raceline: null
 raceline_margin: 0.3
 planning_margin: 0.85
+raceline_speeds: replan  # replan: the raceline file's speeds re-planned for the tires along its path; file: kept as given

@@ -1,9 +1,9 @@
 """Reading and writing the field's track files.
 
 Centreline: TUM racetrack-database / f1tenth_racetracks CSV, ``# x_m, y_m, w_tr_right_m, w_tr_left_m``,
-comma separated, ``#`` comment lines, the last point not repeated.
+comma separated, ``#`` comment lines, a closed loop (the first point may be repeated at the end).
 Raceline: f1tenth_racetracks CSV, ``# s_m; x_m; y_m; psi_rad; kappa_radpm; vx_mps; ax_mps2``,
-semicolon separated.
+semicolon separated, a closed loop too.
 """
 from __future__ import annotations
 
@@ -15,6 +15,11 @@ import numpy as np
 
 class TrackFileError(ValueError):
     """A track or raceline file is missing or malformed; the message names the file and the problem."""
+
+
+class TrackWarning(UserWarning):
+    """A track or raceline file was loaded with a change (smoothed centreline, clipped widths, re-planned
+    speeds); the message names the file, what changed, where and by how much."""
 
 
 CENTERLINE_COLUMNS = ("x_m", "y_m", "w_tr_right_m", "w_tr_left_m")
@@ -74,6 +79,13 @@ def _check_points(path: Path, xy: np.ndarray, lines: list[int], what: str) -> No
                              "(consecutive points must differ)")
 
 
+def repeats_first(xy: np.ndarray) -> bool:
+    """Whether the last point closes the loop by repeating the first (closer to it than a quarter of the
+    median point spacing: files round their coordinates, and a near-zero last segment would kink the spline)."""
+    steps = np.hypot(*np.diff(xy, axis=0).T)
+    return bool(np.hypot(*(xy[-1] - xy[0])) < 0.25 * np.median(steps))
+
+
 def read_centerline(path: str | Path) -> np.ndarray:
     """Return an (N, 4) array x, y, w_right, w_left; widths must be positive."""
     data, lines = _read_table(Path(path), ",", CENTERLINE_COLUMNS, "centreline")
@@ -101,7 +113,7 @@ class RacelineData:
 
 
 def read_raceline(path: str | Path) -> RacelineData:
-    """The raceline's points (a closed loop like the centreline: last point not repeated, or repeated exactly)."""
+    """The raceline's points (a closed loop like the centreline; a repeated first point at the end is dropped)."""
     data, lines = _read_table(Path(path), ";", RACELINE_COLUMNS, "raceline")
     back = np.nonzero(np.diff(data[:, 0]) <= 0)[0]
     if len(back):
@@ -115,6 +127,8 @@ def read_raceline(path: str | Path) -> RacelineData:
     if gap > 5.0 * float(np.median(steps)):
         raise TrackFileError(f"{path}: the raceline does not close: last point is {gap:.2f} m from the first "
                              f"(median point spacing {np.median(steps):.2f} m); it must be a closed loop around the track")
+    if repeats_first(xy):
+        data = data[:-1]
     return RacelineData(*data.T.copy())
 
 

@@ -51,7 +51,9 @@ def min_curvature_offsets(center: ClosedCurve, w_right: np.ndarray, w_left: np.n
     lo = -(w_right - margin)
     hi = w_left - margin
     if np.any(hi <= lo):
-        raise ValueError(f"track narrower than twice the margin {margin} m somewhere")
+        i = int(np.argmin(hi - lo))
+        raise ValueError(f"the track is {w_left[i] + w_right[i]:.2f} m wide near x={c[i, 0]:.2f}, y={c[i, 1]:.2f}, "
+                         f"narrower than twice the raceline margin {margin} m (track.raceline_margin)")
 
     def residuals(alpha: np.ndarray) -> np.ndarray:
         p = c + alpha[:, None] * nrm
@@ -106,7 +108,19 @@ def generate_raceline(centerline: np.ndarray, lim: VelocityLimits, margin: float
     wl = np.interp(center.s_knots[:-1], s_in, centerline[:, 3], period=center.length)
     alpha = min_curvature_offsets(center, wr, wl, margin)
     path = center.points + alpha[:, None] * center.normal(center.s_knots[:-1])
-    line = ClosedCurve(path, spacing=spacing)
+    return _planned(ClosedCurve(path, spacing=spacing), lim)
+
+
+def replan_speeds(rl: RacelineData, lim: VelocityLimits, spacing: float = 0.1) -> RacelineData:
+    """The speed profile of ``lim`` along a raceline's own path (a file planned for another car).
+
+    The path is the file's (a spline through its points), resampled at ``spacing`` as a generated
+    raceline is; s starts at its first point; curvature, heading, vx and ax are recomputed.
+    """
+    return _planned(ClosedCurve(rl.xy, spacing=spacing), lim)
+
+
+def _planned(line: ClosedCurve, lim: VelocityLimits) -> RacelineData:
     s = line.s_knots[:-1]
     kappa = line.curvature(s)
     vx, ax = velocity_profile(kappa, line.spacing, lim)
