@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.optimize import least_squares
+from scipy.optimize import least_squares, lsq_linear
 
 from envs.tracks.curve import ClosedCurve
 from envs.tracks.io import RacelineData
@@ -43,7 +43,7 @@ def min_curvature_offsets(center: ClosedCurve, w_right: np.ndarray, w_left: np.n
 
     The discrete curvature of three consecutive points (Menger curvature) times sqrt(ds) is the
     residual of a bounded nonlinear least-squares problem; each residual depends on three offsets,
-    so the Jacobian is banded and scipy's trust-region solver needs only a few evaluations.
+    so the Jacobian is banded (three finite-difference evaluations per Jacobian).
     """
     n = len(center.points)
     c = center.points
@@ -65,9 +65,18 @@ def min_curvature_offsets(center: ClosedCurve, w_right: np.ndarray, w_left: np.n
         return kappa * np.sqrt(0.5 * (la + lb))
 
     i = np.arange(n)
-    sparsity = sp.csr_matrix((np.ones(3 * n), (np.repeat(i, 3), (np.repeat(i, 3) + np.tile([-1, 0, 1], n)) % n)), shape=(n, n))
-    x0 = np.clip(np.zeros(n), lo + 1e-9, hi - 1e-9)
-    return least_squares(residuals, x0, jac_sparsity=sparsity, bounds=(lo, hi), method="dogbox", xtol=1e-6, ftol=1e-8).x
+    band = sp.csr_matrix((np.tile([1.0, -2.0, 1.0], n), (np.repeat(i, 3), (np.repeat(i, 3) + np.tile([-1, 0, 1], n)) % n)),
+                         shape=(n, n))
+    # Warm start: the convex problem on second differences of the points (linear in alpha), which leans
+    # towards the inside (shifted points bunch up there) but lands next to the exact optimum; the exact
+    # problem from there takes tens of trust-region steps instead of thousands from the centreline.
+    a = sp.vstack([band @ sp.diags(nrm[:, 0]), band @ sp.diags(nrm[:, 1])]).tocsr()
+    x0 = lsq_linear(a, -np.concatenate([band @ c[:, 0], band @ c[:, 1]]), bounds=(lo, hi), lsmr_tol="auto").x
+    inset = 0.1 * (hi - lo)  # off the bounds: the trust region barely moves a start that sits on one
+    x0 = np.clip(x0, lo + inset, hi - inset)
+    # Tolerances: relative 1e-5 on the offsets, 1e-6 on the cost: under 0.5 % of the planned lap time (2-4 s
+    # on a 450 m circuit where the plain solve from the centreline took 20-70 s).
+    return least_squares(residuals, x0, jac_sparsity=band != 0, bounds=(lo, hi), method="trf", xtol=1e-5, ftol=1e-6).x
 
 
 def velocity_profile(kappa: np.ndarray, ds: float, lim: VelocityLimits) -> tuple[np.ndarray, np.ndarray]:
