@@ -14,6 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 from envs.car import Car
 from envs.sim import LidarConfig, SimCar, SimEffects, TireParams, VehicleParams
 from envs.tracks import RACELINE_SPEEDS, Track, load_track
+from envs.tracks.generate import generate_centerline
 
 
 def plain(cfg: Any) -> dict:
@@ -50,7 +51,14 @@ def make_track(cfg: Mapping, tires: TireParams) -> Track:
     if speeds not in RACELINE_SPEEDS:
         raise ConfigError(f"track.raceline_speeds={speeds}: must be one of {', '.join(RACELINE_SPEEDS)} "
                           "(replan: the raceline file's speed profile for the tires; file: its own speeds)")
-    return load_track(c["name"], centerline=c.get("centerline"), raceline=c.get("raceline"), tires=tires,
+    centerline = c.get("centerline")
+    if "length" in c:  # track=generated: the circuit of (seed, length, width, noise)
+        try:
+            centerline = generate_centerline(int(c["seed"]), float(c["length"]), c["width"], float(c["noise"]))
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"track=generated (seed={c['seed']}, length={c['length']}, width={c['width']}, "
+                              f"noise={c['noise']}): {e}") from None
+    return load_track(c["name"], centerline=centerline, raceline=c.get("raceline"), tires=tires,
                       raceline_margin=c.get("raceline_margin", 0.3), planning_margin=c.get("planning_margin", 0.85),
                       raceline_speeds=speeds)
 

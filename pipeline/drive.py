@@ -11,16 +11,21 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
+from pipeline.runs.errors import INPUT_ERRORS, input_error, remove_unused_run_dir
 from pipeline.runs.protocol import drive
 from rl_env.factory import make_world
 
 
 @hydra.main(config_path="../conf", config_name="drive", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    world = make_world(cfg, seed=cfg.seed)
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    try:
+        world = make_world(cfg, seed=cfg.seed)
+    except INPUT_ERRORS as e:
+        remove_unused_run_dir(run_dir)
+        input_error(e, "pipeline.drive")
     tires, track, car, controller = world.tires, world.track, world.car, world.controller
     trace = drive(car, controller, track, until=lambda laps: len(laps) >= cfg.laps, max_time=cfg.max_time)
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
     with open(run_dir / "laps.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["lap", "lap_time", "clean", "violations", "max_speed", "standing_start"])

@@ -16,6 +16,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from pipeline.reporting.tables import format_table
+from pipeline.runs.errors import INPUT_ERRORS, input_error, remove_unused_run_dir
 from pipeline.runs.figures import LapProfile
 from pipeline.runs.protocol import run_protocol, write_run
 from rl_env.factory import make_world
@@ -35,7 +36,11 @@ def evaluate_config(cfg: DictConfig, run_dir: Path) -> dict:
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    summary = evaluate_config(cfg, run_dir)
+    try:
+        summary = evaluate_config(cfg, run_dir)
+    except INPUT_ERRORS as e:
+        remove_unused_run_dir(run_dir)
+        input_error(e, "pipeline.evaluate")
     print(format_table([(summary["controller"].upper(), summary)],
                        f"{summary['track']}, {summary['tires']} tires ({cfg.clean_laps} clean laps wanted)"))
     if summary["verdict"] != "ok":

@@ -145,6 +145,8 @@ CONFIGS = [
     ("custom_track_without_file", ["track=custom"], "track.centerline=???: a value is required"),
     ("centerline_does_not_exist", ["track=custom", "track.centerline=/does/not/exist.csv"],
      "centreline file not found: /does/not/exist.csv"),
+    ("generated_length_negative", ["track=generated", "track.length=-5"], "length must be between 20 and 2000 m, got -5"),
+    ("generated_width_too_wide", ["track=generated", "track.width=9"], "width must be a total track width between 1.0 and 6.0 m"),
     ("tires_file_does_not_exist", ["tires.file=/does/not/tires.yaml"], "tire parameter file not found: /does/not/tires.yaml"),
     ("tires_mu_negative", ["tires.mu=-1"], "tires config: mu=-1 must be > 0"),
     ("vehicle_mass_negative", ["env.vehicle.m=-1"], "env.vehicle.m=-1: must be > 0"),
@@ -317,3 +319,14 @@ def test_train_entry_point_refuses_bad_input(tmp_path, overrides, existing, keyw
     assert not run_dir.exists(), "a run that never started leaves no run directory"
     if before is not None:
         assert snapshot(tmp_path / "existing") == before, "the existing run was changed"
+
+
+@pytest.mark.parametrize("command", ["pipeline.drive", "pipeline.evaluate"])
+def test_drive_and_evaluate_refuse_bad_input_in_one_line(tmp_path, command):
+    run_dir = tmp_path / "run"
+    out = subprocess.run([sys.executable, "-m", command, "track=generated", "track.length=-5", f"hydra.run.dir={run_dir}"],
+                         cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr[-3000:]
+    assert out.stderr.strip().splitlines() == [f"{command}: track=generated (seed=0, length=-5, width=None, noise=0.02): "
+                                               "length must be between 20 and 2000 m, got -5"]
+    assert not run_dir.exists(), "nothing ran: no run directory is left behind"

@@ -89,3 +89,16 @@ def test_cli_writes_centerline_and_preview(tmp_path):
     assert (tmp_path / "t" / "preview.png").stat().st_size > 1000
     bad = subprocess.run(cmd[:-2] + ["--width", "9", "--out", str(tmp_path / "u")], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "--width must be between 1.0 and 6.0 m" in bad.stderr
+
+
+def test_track_generated_is_one_override():
+    """``track=generated track.seed=N track.length=L``: the circuit of that seed and length, named after both."""
+    from envs.sim import load_tires
+    from envs.world import make_track
+    from rl_env.factory import default_config
+
+    cfg = default_config(["track=generated", "track.seed=1", "track.length=60"])
+    track = make_track(cfg["track"], load_tires("turbo"))
+    assert track.name == "gen_s1_60m"
+    assert track.center.length == pytest.approx(60.0, rel=0.05)
+    np.testing.assert_allclose(track.centerline, generate_centerline(1, 60.0))

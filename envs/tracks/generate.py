@@ -33,8 +33,12 @@ def generate_centerline(seed: int, length: float, width: float | None = None, no
 
     ``width`` is the constant total width; None draws one that varies smoothly within 1.8-3.0 m.
     """
+    if not 20.0 <= length <= 2000.0:
+        raise ValueError(f"length must be between 20 and 2000 m, got {length:g}")
     if width is not None and not 1.0 <= width <= 6.0:
         raise ValueError(f"width must be a total track width between 1.0 and 6.0 m, got {width:g}")
+    if not noise >= 0.0:
+        raise ValueError(f"noise must be >= 0 m, got {noise:g}")
     rng = np.random.default_rng(seed)
     n = max(int(round(length / SPACING)), 16)
     for _ in range(MAX_TRIES):
@@ -183,12 +187,6 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--noise", type=float, default=0.02, help="std of the smooth lateral noise [m]")
     ap.add_argument("--out", type=Path, required=True, help="folder for centerline.csv and preview.png")
     args = ap.parse_args(argv)
-    if not 20.0 <= args.length <= 2000.0:
-        ap.error(f"--length must be between 20 and 2000 m, got {args.length:g}")
-    if args.width is not None and not 1.0 <= args.width <= 6.0:
-        ap.error(f"--width must be between 1.0 and 6.0 m, got {args.width:g}")
-    if args.noise < 0.0:
-        ap.error(f"--noise must be >= 0, got {args.noise:g}")
     try:
         table = generate_centerline(args.seed, args.length, args.width, args.noise)
     except ValueError as e:

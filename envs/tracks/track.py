@@ -248,10 +248,11 @@ def _check_closed(centerline: np.ndarray, source: str) -> np.ndarray:
     return centerline
 
 
-def load_track(name: str = "c_track", centerline: str | Path | None = None, raceline: str | Path | None = None,
+def load_track(name: str = "c_track", centerline: str | Path | np.ndarray | None = None, raceline: str | Path | None = None,
                tires=None, raceline_margin: float = BOUNDARY_MARGIN, planning_margin: float = PLANNING_MARGIN,
                raceline_speeds: str = "replan") -> Track:
-    """Load a built-in track by name, or a user's centreline (+ optional raceline) CSV files.
+    """Load a built-in track by name, or a user's centreline (+ optional raceline) CSV files, or a
+    centreline table (x, y, w_right, w_left) such as a generated circuit's.
 
     Without a raceline file, a built-in track uses its shipped raceline for the tire preset
     (``tires.name``) if there is one; otherwise a minimum-curvature raceline is generated with the
@@ -271,14 +272,17 @@ def load_track(name: str = "c_track", centerline: str | Path | None = None, race
         if raceline is None and shipped.is_file() and (planning_margin, raceline_margin) == (PLANNING_MARGIN, BOUNDARY_MARGIN):
             raceline = shipped
             planned_for_tires = _preset_grip(tires)
-    centerline = Path(centerline)
-    track = Track(name, read_centerline(centerline), source=str(centerline))
+    if isinstance(centerline, np.ndarray):  # a generated circuit (envs.tracks.generate)
+        table, source = centerline, f"<{name}>"
+    else:
+        table, source = read_centerline(centerline), str(centerline)
+    track = Track(name, table, source=source)
     lim = VelocityLimits(a_lat_max=tires.a_lat_max if tires is not None else DEFAULT_A_LAT, margin=planning_margin)
     if raceline is None:
         try:
             rl = generate_raceline(track.table, lim, margin=raceline_margin)
         except ValueError as e:
-            raise TrackFileError(f"{centerline}: {e}") from None
+            raise TrackFileError(f"{source}: {e}") from None
     else:
         rl = read_raceline(raceline)
         _check_inside(track, rl, raceline)
