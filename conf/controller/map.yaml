@@ -15,3 +15,4 @@ speed_scale: 1.0
 lat_err_speed_gain: 0.5
 curvy_kappa: 0.3
 steer_rate_limit: 0.4
+arc_accel_factor: 2.0   # speed capped where the arc to the look-ahead point asks for more than 2x the plan's peak lateral acceleration (off the line)
