@@ -1,7 +1,7 @@
 """Regenerate BASELINES.md: every classical controller through the deployment protocol on the
-paper's three conditions (C-track Turbo, C-track TPU, Y-track Turbo).
+paper's three conditions (C-track Turbo, C-track TPU, Y-track Turbo) and on generated circuits.
 
-    python -m pipeline.baselines [--controllers pp map ftg mpc mpc:speed_scale=1.0] [--out BASELINES.md]
+    python -m pipeline.baselines [--controllers pp map ftg mpc mpc:speed_scale=1.0] [--generated 11:250 12:350 13:450]
 
 A controller spec is a config name, optionally followed by ``:key=value,...`` overrides of its
 config group (a variant gets its own row and run directory).
@@ -46,24 +46,37 @@ def parse_spec(spec: str) -> tuple[list[str], str]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--controllers", nargs="+", default=["pp", "map", "ftg", "mpc", "mpc:speed_scale=1.0"])
+    ap.add_argument("--controllers", nargs="+", default=["pp", "map", "ftg", "mpc", "mpc:speed_scale=1.0"],
+                    help="on the paper's three conditions")
+    ap.add_argument("--generated", nargs="*", default=["11:250", "12:350", "13:450"], metavar="SEED:LENGTH",
+                    help="generated circuits (Turbo tires), held out from the controllers' tuning")
+    ap.add_argument("--generated-controllers", nargs="+", default=["pp", "map", "ftg"],
+                    help="on the generated circuits (the MPC's 20 laps of a 450 m circuit take ~25 min here)")
     ap.add_argument("--out", default="BASELINES.md")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     t0 = time.time()
+    conditions = [([f"track={track}", f"tires={tires}"], f"{track}_{tires}", f"{track}, {tires} tires", args.controllers)
+                  for track, tires in CONDITIONS]
+    for spec in args.generated:
+        seed, _, length = spec.partition(":")
+        conditions.append((["track=generated", f"track.seed={seed}", f"track.length={length}", "tires=turbo"],
+                           f"gen_s{seed}_{length}m_turbo", f"generated circuit gen_s{seed}_{length}m, turbo tires",
+                           args.generated_controllers))
     sections = []
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        for track, tires in CONDITIONS:
+        for condition, folder, title, controllers in conditions:
             rows = []
-            for spec in args.controllers:
+            for spec in controllers:
                 overrides, label = parse_spec(spec)
-                cfg = compose("evaluate", overrides=overrides + [f"track={track}", f"tires={tires}", f"seed={args.seed}"])
-                run_dir = Path("outputs/baselines") / f"{track}_{tires}" / spec.replace(":", "_").replace(",", "_")
+                cfg = compose("evaluate", overrides=overrides + condition + [f"seed={args.seed}"])
+                run_dir = Path("outputs/baselines") / folder / spec.replace(":", "_").replace(",", "_")
                 summary = evaluate_config(cfg, run_dir)
                 rows.append((label, summary))
-                print(f"{track} {tires} {label}: t_mean {summary['t_mean']} n_bound {summary['n_bound']} {summary['verdict']}", flush=True)
-            sections.append(format_table(rows, f"## {track}, {tires} tires\n"))
-    command = "python -m pipeline.baselines " + " ".join(f"--controllers {' '.join(args.controllers)}".split())
+                print(f"{folder} {label}: t_mean {summary['t_mean']} n_bound {summary['n_bound']} {summary['verdict']}", flush=True)
+            sections.append(format_table(rows, f"## {title}\n"))
+    command = ("python -m pipeline.baselines --controllers " + " ".join(args.controllers) + " --generated "
+               + " ".join(args.generated) + " --generated-controllers " + " ".join(args.generated_controllers))
     text = HEADER.format(command=command, date=time.strftime("%Y-%m-%d"), wall=time.time() - t0,
                          clean_laps=cfg.clean_laps, max_laps=cfg.max_laps)
     Path(args.out).write_text(text + "\n" + "\n\n".join(sections) + "\n")

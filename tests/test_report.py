@@ -154,6 +154,8 @@ def test_ablation_window_covers_the_last_minutes_of_driving_across_batteries(tmp
     # a 2-minute run: its whole driving is within the window
     assert row(md, "E2E, TD1, Async")[1:9] == ["13.00", "13.00", "13.00", "—", "1.0", "1.0", "0.0", "1"]
     assert (tmp_path / "out" / "training_c_track_turbo.png").is_file()
+    # the runs table: each run's training laps and violations over all its batteries (events.csv)
+    assert row(md, "hdra")[7:9] == ["4", "2"] and row(md, "td1")[7:9] == ["1", "1"]
 
 
 def test_ablation_row_gives_the_seed_range_and_the_time_to_the_first_clean_lap(tmp_path):

@@ -106,7 +106,7 @@ def composed():
 
 def test_every_experiment_composes_and_sweeps_what_the_paper_does(composed):
     params = {name: composed(f"+experiment={name}").hydra.sweeper.params
-              for name in ("controllers", "seeds", "transfer", "ablation")}
+              for name in ("controllers", "seeds", "transfer", "ablation", "tracks")}
     assert params["controllers"]["+variant"] == "rl_pp,rl_map,rl_ftg,e2e_3_batteries"
     assert params["seeds"] == {"+variant": "c_track_turbo,c_track_tpu,y_track_turbo", "seed": "0,1,2"}
     assert params["ablation"]["seed"] == "0,1,2,3,4"
@@ -118,6 +118,10 @@ def test_every_experiment_composes_and_sweeps_what_the_paper_does(composed):
     sync = composed("+variant=hdra_td3_sync", "+experiment=ablation")
     assert (sync.minutes, sync.deploy, sync.algo["async"], sync.algo.n_step, sync.algo.hdra) == (40.0, False, False, 3, True)
     assert sync.algo.utd == 1.07  # a third of the async update rate, as on the car
+    assert composed("+experiment=tracks").hydra.sweeper.params == {"seed": "0,1,2",
+                                                                    "+variant": "circuit_250,circuit_350,circuit_450"}
+    long = composed("+variant=circuit_450", "+experiment=tracks")  # RL-MAP on a generated 450 m circuit
+    assert (long.track.name, long.controller.name, long.minutes) == ("gen_s13_450m", "map", 20.0)
     tpu = composed("+variant=c_track_tpu", "+experiment=seeds")
     assert (tpu.track.name, tpu.tires.name, list(tpu.references)) == ("c_track", "tpu", ["mpc"])
     assert list(composed("+variant=c_track_tpu", "seed=2", "+experiment=seeds").references) == []  # MPC once per condition

@@ -28,10 +28,13 @@ def sweep_command(root: Path) -> str | None:
 
 
 def runs_table(root: Path, runs: list[Run], labels: dict[Path, str]) -> str:
-    lines = ["| run | status | arm | track | tires | seed | T [min] | wall [min] | note |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| run | status | arm | track | tires | seed | T [min] | training laps | training violations | wall [min] | note |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in runs:
         c, s = r.config, r.summary
         t = s.get("train", {})
+        events = r.events()
+        laps, violations = (sum(e["event"] == kind for e in events) for kind in ("lap", "violation"))
         if r.failure:
             note = f"{r.failure['error']}: {r.failure['message'].splitlines()[0][:160] if r.failure['message'] else ''}"
         else:
@@ -40,7 +43,8 @@ def runs_table(root: Path, runs: list[Run], labels: dict[Path, str]) -> str:
                              ([f"capped: {', '.join(capped)}"] if capped else []))
         lines.append(f"| {r.path.relative_to(root) if r.path != root else '.'} | {r.status} | {labels.get(r.path, '—')} | "
                      f"{c.get('track', {}).get('name', '—')} | {c.get('tires', {}).get('name', '—')} | {c.get('seed', '—')} | "
-                     f"{fmt(t.get('minutes_driven'), 1)} | {fmt(t['wall_s'] / 60 if 'wall_s' in t else None, 1)} | "
+                     f"{fmt(t.get('minutes_driven'), 1)} | {laps if events else '—'} | {violations if events else '—'} | "
+                     f"{fmt(t['wall_s'] / 60 if 'wall_s' in t else None, 1)} | "
                      f"{note.replace('|', '/')} |")
     return "\n".join(lines)
 
@@ -180,7 +184,8 @@ def report(root: Path, out: Path, window_min: float = 3.0, title: str | None = N
         text += [f"Sweep: `{command}`", ""]
     text += [f"{len(runs)} run{'' if len(runs) == 1 else 's'}: " + ", ".join(f"{n} {s}" for s, n in sorted(status.items())) +
              (f"; sweep wall time {wall:.0f} min (first start to last end)" if wall is not None else "") + ".", "",
-             "## Runs", "", runs_table(root, runs, labels), ""]
+             "## Runs", "", "T = minutes of driving; training laps and violations over all of the run's training "
+             "(events.csv); wall = the run's wall time.", "", runs_table(root, runs, labels), ""]
     if deps:
         text += deployment_section(deps, base_of, out)
     text += training_section(runs, labels, deps, base_of, out, window_min)
