@@ -9,7 +9,7 @@ safety_border_beams: 40       # ... and its nearer range is extended over this m
 bubble_radius_max: 5.0        # m, bubble radius (= gap threshold) min(max, track_width/2 + gain * v/v_max)
 bubble_speed_gain: 3.0        # m
 track_width: 1.6              # m, approximate track width
-v_max: 6.0                    # m/s, speed of the fastest tier (v_max_ftg)
+v_max: 5.75                   # m/s, speed of the fastest tier (v_max_ftg); 6.0 leaves long circuits at -10 % grip
 speed_tiers: [0.3, 0.45, 0.8, 1.0]       # x v_max for |angle to the gap| above 30, 10, 3 deg, else
 steer_thresholds_deg: [30.0, 10.0, 3.0]
 max_steer: 0.4                # rad
