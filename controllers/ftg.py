@@ -31,7 +31,7 @@ class FTGParams:
     bubble_radius_max: float = 5.0  # safety bubble / gap threshold radius: min(max, track_width/2 + gain * v/v_max) [m]
     bubble_speed_gain: float = 3.0  # [m]
     track_width: float = 1.6  # approximate width of the track [m]
-    v_max: float = 6.0  # speed of the fastest tier, v_max_ftg [m/s]
+    v_max: float = 5.75  # speed of the fastest tier, v_max_ftg [m/s]
     speed_tiers: tuple[float, ...] = (0.3, 0.45, 0.8, 1.0)  # fractions of v_max, sharpest to straightest ...
     steer_thresholds_deg: tuple[float, ...] = (30.0, 10.0, 3.0)  # ... for |angle to the gap| above these [deg]
     max_steer: float = 0.4  # steering clip [rad]
