@@ -1,0 +1,81 @@
+"""Cost of the predictive safety filter (rl_env.safety) per RL step, and what it changes: MAP drives the
+C-track in the simulator (all sim-to-real effects on) with uniform random residuals over the residual action
+box, the filter is called at each 10 Hz RL step on the state estimate, and its residual is applied. The
+same seeded residuals are also driven unfiltered, for the rear-axle violations it prevents.
+
+    python -m benchmarks.safety [--steps 500] [--seed 0] [--json]
+
+The filter is single-threaded (Python plus serial numba kernels); the times are wall times per call.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from controllers import make_controller
+from envs.sim import SimCar, SimEffects, VehicleParams, load_tires
+from envs.tracks import load_track
+from rl_env.safety import SafetyFilter
+
+STEER_RESIDUAL, SPEED_RESIDUAL = 0.15, (-0.5, 2.0)  # the residual action box (conf/train.yaml's rl node)
+TICK, TICKS_PER_STEP = 0.025, 4  # 40 Hz base, 10 Hz RL
+
+
+def drive(steps: int, seed: int, filtered: bool) -> dict:
+    """``steps`` RL steps of MAP + random residuals; a car that leaves the track is put back on the raceline."""
+    tires, vehicle = load_tires("turbo"), VehicleParams()
+    track = load_track("c_track", tires=tires)
+    base = make_controller({"name": "map"}, track, vehicle, "turbo")
+    sf = SafetyFilter(track, vehicle, tires, base, base) if filtered else None
+    car = SimCar(track, vehicle, tires, SimEffects(), lidar=None, seed=seed)
+    rng = np.random.default_rng(seed)
+    costs, violations, t = [], 0, car.now()
+    for _ in range(steps):
+        residual = (STEER_RESIDUAL * rng.uniform(-1.0, 1.0), rng.uniform(*SPEED_RESIDUAL))
+        if sf is not None:
+            t0 = time.perf_counter()
+            residual = sf.filter(car.state(), residual).residual
+            costs.append(time.perf_counter() - t0)
+        for _ in range(TICKS_PER_STEP):
+            steer, speed = base(car.state())
+            car.send(min(max(steer + residual[0], -vehicle.max_steer), vehicle.max_steer),
+                     min(max(speed + residual[1], 0.0), vehicle.v_max))
+            t += TICK
+            car.advance_to(t)
+            if not track.contains(*car.rear_axle(car.truth())):
+                violations += 1
+                x, y, yaw, _ = track.raceline.curve.at(track.raceline.curve.project(car.truth().x, car.truth().y)[0])
+                car.place((x, y, yaw), 2.0)
+                base.reset()
+                break
+    out = {"violations": violations}
+    if sf is not None:
+        c = 1e3 * np.array(costs[1:])  # the first call includes one-off warm-up
+        out |= {"median_ms": float(np.median(c)), "p99_ms": float(np.percentile(c, 99)), "max_ms": float(c.max()),
+                "intervention_rate": sf.interventions / sf.steps, "fallback_rate": sf.fallbacks / sf.steps,
+                "timeouts": sf.timeouts, "errors": sf.errors}
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--steps", type=int, default=500, help="RL steps (10 Hz: 500 = 50 s of driving)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args()
+    out = {"steps": args.steps, "seed": args.seed, **drive(args.steps, args.seed, filtered=True),
+           "violations_unfiltered": drive(args.steps, args.seed, filtered=False)["violations"]}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"safety filter over {args.steps} RL steps of MAP + random residuals (C-track): "
+              f"median {out['median_ms']:.2f} ms, p99 {out['p99_ms']:.2f} ms, max {out['max_ms']:.2f} ms per step; "
+              f"interventions {100 * out['intervention_rate']:.1f} %, fallbacks {100 * out['fallback_rate']:.1f} %, "
+              f"timeouts {out['timeouts']}; violations {out['violations']} filtered, {out['violations_unfiltered']} unfiltered")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,201 @@
+"""Model-based predictive safety filter between the RL policy and the car.
+
+What: at each RL step, from the car's *state estimate*, the simulator's single-track Pacejka model
+(``envs.sim.dynamics``, with the filter's own nominal vehicle and tire parameters) predicts ``horizon``
+seconds of driving at the 40 Hz controller rate: for the first ``step_s`` (one RL step) the proposed
+action, then a fallback policy (residual mode: the base controller alone; E2E mode, ``base=None``: the
+``fallback`` controller with its speed capped at ``FALLBACK_SPEED``). An action is safe iff the rear-axle
+centre keeps at least ``margin`` to both boundaries at every predicted tick. The proposed residual (E2E: the
+command) is tried scaled by each of ``scales`` in order (1.0 = unchanged); the first safe one is applied. If
+none is, the fallback is: residual 0 (the base alone) or, in E2E mode, the fallback controller
+(``Decision.command``: its speed-capped command at this state). Compute is bounded: past ``budget_s`` of wall
+time without a safe candidate the fallback is used (``timed_out``); a numerical failure (non-finite state or
+prediction) falls back too (``errors``). A step never raises.
+
+The margin check is a raceline projection (numba, with the previous tick's s as hint) against a table of
+the clearance along each raceline knot's normal (:func:`clearance`): a point judged safe lies on a raceline
+normal that keeps ``margin`` to every boundary point up to it (to 1 cm, interpolated between the 5 cm
+knots); on the built-in tracks it is never optimistic and at most ~3 cm too cautious.
+
+Assumptions: the estimate is taken as the true state (its noise is not propagated); the steering angle is
+``steer_angle`` if given, else the base's command at this state (0 in E2E mode); a command acts ``delay``
+later (the car's actuation delay, 20 ms in the simulator), the one acting before is taken as the base's
+(E2E: the current steering and speed); the controllers follow the raceline and need no scan (PP, MAP: the
+model predicts no LiDAR, so not FTG) and are evaluated on shallow copies, which suffices for PP/MAP, whose
+only state is the floats ``_s`` and ``_steer``. The model is nominal: a simulator or a car with other grip
+(``randomize_mu``), delay or unmodelled effects drives differently, and ``margin`` has to cover that (10 %
+less grip moves the predicted rear axle by ~15 cm (p90) over 0.8 s; the estimate's noise by ~3 cm).
+
+What it cannot catch: a violation after the horizon (a residual that leaves the car sliding or too fast for
+a corner, so that the base alone leaves the track just after the horizon: the violations that remain in
+``benchmarks.safety`` are of this kind), a boundary cut between two ticks (up to v * 25 ms of path), a mismatch of model and car beyond the
+margin; and the fallback itself is not checked. With the car already within ``margin`` of a boundary no
+candidate is safe and the fallback drives. It is a filter, not a guarantee.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from controllers.base import MAX_SPEED, MAX_STEER, Controller
+from envs.car import CarState
+from envs.sim.dynamics import DELTA, PSI, X, Y, integrate, new_state
+from envs.sim.vehicle import TireParams, VehicleParams, param_vector
+from envs.tracks.track import Track
+
+FALLBACK_SPEED = 3.0  # m/s: the E2E fallback controller's speed cap (it brakes to this)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What the filter applies for one RL step."""
+
+    command_scale: float | None  # the scale of the proposed residual applied; None: the fallback
+    residual: tuple[float, float]  # residual (E2E: command) to apply [rad, m/s]
+    intervened: bool  # the applied residual differs from the proposed one (a fallback to a proposed 0 is none)
+    fallback: bool
+    timed_out: bool  # the compute budget ran out before a safe candidate was found
+    change: tuple[float, float]  # |delta steer|, |delta speed| between the proposed and the applied residual
+    command: tuple[float, float] | None = None  # E2E fallback: the fallback controller's command at this state
+
+
+def clearance(track: Track, margin: float, step: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+    """How far left (> 0) and right (< 0) of each raceline knot (the last repeats the first) a point on the
+    raceline normal keeps ``margin`` (at least ``step``) to every boundary point, to ``step``.
+
+    Measured along each normal against the boundaries resampled at ``step``: the offsets of the boundary
+    points abeam the raceline (``Track.boundaries_at``) are off by up to 0.4 m on the built-in tracks, where
+    the raceline crosses the track at an angle, and a tight corner's inner wall can lie beyond the raceline's
+    centre of curvature, where no normal meets it.
+    """
+    margin = max(margin, step)
+    walls = []
+    for poly in (track.left, track.right):
+        a, b = poly, np.roll(poly, -1, axis=0)
+        n = np.maximum(np.ceil(np.hypot(*(b - a).T) / step), 1).astype(int)
+        u = np.concatenate([np.arange(k) / k for k in n])
+        i = np.repeat(np.arange(len(a)), n)
+        walls.append(a[i] + u[:, None] * (b - a)[i])
+    tree = cKDTree(np.vstack(walls))
+    curve = track.raceline.curve
+    pos, nrm = curve.position(curve.s_knots), curve.normal(curve.s_knots)
+    t = np.arange(0.0, float(np.max(track.w_left + track.w_right)) + margin + step, step)
+    out = []
+    for sign in (1.0, -1.0):
+        dist, _ = tree.query((pos[:, None, :] + sign * t[None, :, None] * nrm[:, None, :]).reshape(-1, 2))
+        close = dist.reshape(len(pos), len(t)) < margin
+        first = np.where(close.any(axis=1), close.argmax(axis=1), len(t))  # the first sample too close
+        out.append(sign * t[np.maximum(first - 1, 0)])
+    return out[0], out[1]
+
+
+class _OutOfTime(Exception):
+    """The compute budget of a step ran out."""
+
+
+class SafetyFilter:
+    """Checks a proposed residual (E2E: command) by predicting the rear axle's margin to the boundaries.
+
+    ``fallback`` drives in E2E mode (``base=None``) only; ``delay`` is the car's actuation delay [s]. Counters:
+    ``steps`` (calls), ``interventions``, ``fallbacks``, ``timeouts``, ``errors`` (numerical failures).
+    """
+
+    def __init__(self, track: Track, vehicle: VehicleParams, tires: TireParams, base: Controller | None, fallback: Controller,
+                 horizon: float = 0.8, margin: float = 0.1, step_s: float = 0.1, dt: float = 0.025,
+                 scales: tuple[float, ...] = (1.0, 0.5, 0.25, 0.0), budget_s: float = 0.005, delay: float = 0.02):
+        for c in (base, fallback):
+            if c is not None and not c.uses_raceline:
+                raise ValueError(f"{type(c).__name__} drives on the LiDAR, which the safety filter cannot predict")
+        self.curve = track.raceline.curve
+        self.base, self.fallback = base, fallback
+        self.p = param_vector(vehicle, tires)
+        self.l_r = vehicle.l_r
+        self.dt, self.scales, self.budget_s = dt, tuple(scales), budget_s
+        self.delay = min(max(delay, 0.0), dt)  # actuation delay: a tick's command acts this much later
+        self.n_ticks = max(int(round(horizon / dt)), 1)
+        self.n_step = max(int(round(step_s / dt)), 1)
+        self._left, self._right = clearance(track, margin)
+        integrate(new_state(), 0.0, 0.0, self.p, dt, 1)  # load the compiled kernel now, not within a step's budget
+        self.steps = self.interventions = self.fallbacks = self.timeouts = self.errors = 0
+
+    def inside(self, x: float, y: float, s_hint: float | None = None) -> tuple[bool, float]:
+        """Whether (x, y) is at least ``margin`` inside both boundaries, and its raceline s (the next hint)."""
+        s, d = self.curve.project(x, y, s_hint)
+        if not math.isfinite(d):
+            raise FloatingPointError(f"non-finite predicted position ({x}, {y})")
+        u = s / self.curve.spacing
+        i = min(int(u), len(self._left) - 2)
+        w = u - i
+        return (1.0 - w) * self._right[i] + w * self._right[i + 1] <= d <= (1.0 - w) * self._left[i] + w * self._left[i + 1], s
+
+    def predict(self, state: CarState, residual: tuple[float, float], steer_angle: float | None = None,
+                deadline: float = math.inf) -> tuple[np.ndarray, bool]:
+        """Rear-axle positions (n_ticks, 2) of the predicted ticks and whether all keep the margin (the
+        prediction stops at the first one that does not)."""
+        base = copy.copy(self.base) if self.base is not None else None
+        fallback = copy.copy(self.fallback) if base is None else None
+        x = np.array([state.x, state.y, state.yaw, state.v_x, state.v_y, state.yaw_rate, 0.0])
+        st, s_hint, rear = state, None, []
+        for k in range(self.n_ticks):
+            if time.perf_counter() > deadline:
+                raise _OutOfTime
+            if k < self.n_step:
+                b = base(st) if base is not None else (0.0, 0.0)
+                steer, speed = b[0] + residual[0], b[1] + residual[1]
+                if k == 0:  # assumed: the steering and the command acting until the delay has passed are the base's
+                    x[DELTA] = b[0] if steer_angle is None else steer_angle
+                    prev = b if base is not None else (x[DELTA], max(state.v_x, 0.0))
+            elif base is not None:
+                steer, speed = base(st)
+            else:
+                steer, speed = fallback(st)
+                speed = min(speed, FALLBACK_SPEED)
+            cmd = min(max(steer, -MAX_STEER), MAX_STEER), min(max(speed, 0.0), MAX_SPEED)
+            # one RK4 step per command: within 0.1 mm of the simulator's 5 ms steps over 0.8 s
+            if self.delay > 0.0:
+                integrate(x, *prev, self.p, self.delay, 1)
+            integrate(x, *cmd, self.p, self.dt - self.delay, 1)
+            prev = cmd
+            rear.append((x[X] - self.l_r * math.cos(x[PSI]), x[Y] - self.l_r * math.sin(x[PSI])))
+            ok, s_hint = self.inside(*rear[-1], s_hint)
+            if not ok:
+                return np.array(rear), False
+            st = CarState(state.t + (k + 1) * self.dt, *x[:6])
+        return np.array(rear), True
+
+    def filter(self, state: CarState, residual: tuple[float, float], steer_angle: float | None = None) -> Decision:
+        """The residual (E2E: command) to apply for the next RL step; see the module docstring."""
+        deadline = time.perf_counter() + self.budget_s
+        self.steps += 1
+        proposed = (float(residual[0]), float(residual[1]))
+        timed_out = False
+        try:
+            for scale in self.scales:
+                r = (scale * proposed[0], scale * proposed[1])
+                if self.predict(state, r, steer_angle, deadline)[1]:
+                    return self._decide(proposed, r, scale, False)
+        except _OutOfTime:
+            timed_out = True
+        except (ValueError, FloatingPointError, ZeroDivisionError):  # non-finite state or prediction
+            self.errors += 1
+        command = None
+        if self.base is None:
+            command = (0.0, 0.0)  # a non-finite estimate: stop
+            if state.is_finite():
+                steer, speed = copy.copy(self.fallback)(state)
+                command = (steer, min(speed, FALLBACK_SPEED))
+        return self._decide(proposed, command or (0.0, 0.0), None, timed_out, command)
+
+    def _decide(self, proposed: tuple[float, float], applied: tuple[float, float], scale: float | None, timed_out: bool,
+                command: tuple[float, float] | None = None) -> Decision:
+        d = Decision(scale, applied, applied != proposed, scale is None, timed_out,
+                     (abs(applied[0] - proposed[0]), abs(applied[1] - proposed[1])), command)
+        self.interventions += d.intervened
+        self.fallbacks += d.fallback
+        self.timeouts += timed_out
+        return d

@@ -1,0 +1,171 @@
+"""The predictive safety filter (rl_env.safety): unsafe residuals are replaced (checked against the
+simulator), safe ones pass unchanged, the fallback and the compute budget work, the controllers are untouched."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from controllers import make_controller
+from envs.car import CarState
+from envs.sim import SimCar, SimEffects, VehicleParams
+from rl_env.safety import FALLBACK_SPEED, SafetyFilter, clearance
+
+VEHICLE = VehicleParams()
+TICK = 0.025  # the base controller's period, as in the RL env
+# On the C-track at s = 1.5 m the raceline heads for the right wall (the outside of the left-hand corner at
+# s ~ 10 m) and runs ~0.3 m from it 2-5 m further on (asserted below): steering right leaves the track there.
+APPROACH_S = 1.5
+
+
+@pytest.fixture(scope="module")
+def base(c_track):
+    return make_controller({"name": "map"}, c_track, VEHICLE, "turbo")
+
+
+@pytest.fixture(scope="module")
+def sf(c_track, turbo, base):
+    """A filter with a generous budget, so that a loaded test machine does not time it out."""
+    return SafetyFilter(c_track, VEHICLE, turbo, base, base, budget_s=1.0)
+
+
+def placed(track, tires, s: float, d: float = 0.0, dyaw: float = 0.0, speed: float | None = None,
+           effects: SimEffects = SimEffects()) -> SimCar:
+    """A simulated car at raceline position s, offset d to the left, turned by dyaw, at the planned speed."""
+    x, y, yaw, _ = track.raceline.curve.at(s)
+    nx, ny = -math.sin(yaw), math.cos(yaw)
+    car = SimCar(track, VEHICLE, tires, effects, lidar=None, seed=3)
+    car.place((x + d * nx, y + d * ny, yaw + dyaw), track.raceline.speed(s) if speed is None else speed)
+    return car
+
+
+def drive(car: SimCar, base, residual: tuple[float, float], ticks: int) -> np.ndarray:
+    """Drive as the RL env does (base + residual for one 0.1 s RL step, then the base alone): the rear axle at each tick."""
+    t0, rear = car.now(), []
+    for k in range(ticks):
+        steer, speed = base(car.state())
+        if k < 4:
+            steer, speed = steer + residual[0], speed + residual[1]
+        car.send(min(max(steer, -VEHICLE.max_steer), VEHICLE.max_steer), min(max(speed, 0.0), VEHICLE.v_max))
+        car.advance_to(t0 + (k + 1) * TICK)
+        rear.append(car.rear_axle(car.truth()))
+    return np.array(rear)
+
+
+def stays_inside(track, car: SimCar, base, residual: tuple[float, float], seconds: float = 1.5) -> bool:
+    """Whether the rear axle stays inside the track, driving as the RL env does."""
+    return all(track.contains(x, y) for x, y in drive(car, base, residual, int(round(seconds / TICK))))
+
+
+def test_a_command_that_leaves_the_track_is_replaced(c_track, turbo, base, sf):
+    curve = c_track.raceline.curve
+    assert max(curve.at(APPROACH_S + ds)[3] for ds in np.arange(0.0, 10.0, 0.5)) > 0.5  # a left-hand corner ahead
+    ahead = slice(int((APPROACH_S + 2.0) / curve.spacing), int((APPROACH_S + 5.0) / curve.spacing))
+    assert np.max(clearance(c_track, 0.0)[1][ahead]) > -0.4  # the raceline near the right wall
+    proposed = (-0.15, 2.0)  # full steer to the outside, faster
+    base.reset()
+    d = sf.filter(placed(c_track, turbo, APPROACH_S).state(), proposed)
+    assert d.intervened and not d.timed_out
+    assert d.residual != proposed and d.change[0] > 0.0
+    base.reset()
+    assert not stays_inside(c_track, placed(c_track, turbo, APPROACH_S), base, proposed)  # ground truth: unsafe
+    base.reset()
+    assert stays_inside(c_track, placed(c_track, turbo, APPROACH_S), base, d.residual)
+
+
+def test_a_safe_command_passes_unchanged(c_track, turbo, base, sf):
+    left, right = clearance(c_track, 0.0)
+    s = c_track.raceline.curve.s_knots[int(np.argmax(np.minimum(left, -right)))]  # the widest margin on both sides
+    for proposed in ((0.0, 0.0), (0.02, 0.3)):
+        base.reset()
+        d = sf.filter(placed(c_track, turbo, s).state(), proposed)
+        assert not d.intervened and not d.fallback and d.command_scale == 1.0
+        assert d.residual == proposed and d.change == (0.0, 0.0)
+
+
+def test_the_fallback_is_used_when_nothing_is_safe(c_track, turbo, base, sf):
+    # 0.35 m inside the right wall (the raceline is ~0.35 m from it here), heading 0.6 rad towards it at 6 m/s
+    car = placed(c_track, turbo, APPROACH_S, d=-0.1, dyaw=-0.6, speed=6.0)
+    base.reset()
+    d = sf.filter(car.state(), (0.1, 1.0))
+    assert d.fallback and d.intervened and not d.timed_out
+    assert d.command_scale is None and d.residual == (0.0, 0.0) and d.command is None
+    d = sf.filter(car.state(), (0.0, 0.0))
+    assert d.fallback and not d.intervened  # what was proposed is what the fallback does
+
+
+def test_the_time_budget_falls_back_without_failing(c_track, turbo, base):
+    st = placed(c_track, turbo, 20.0).state()
+    d = SafetyFilter(c_track, VEHICLE, turbo, base, base, budget_s=0.0).filter(st, (0.01, 0.1))
+    assert d.timed_out and d.fallback and d.residual == (0.0, 0.0)
+    # E2E mode: the fallback controller's command, its speed capped
+    pp = make_controller({"name": "pp"}, c_track, VEHICLE, "turbo")
+    d = SafetyFilter(c_track, VEHICLE, turbo, None, pp, budget_s=0.0).filter(st, (0.1, 6.0))
+    assert d.timed_out and d.fallback and d.command is not None and d.residual == d.command
+    assert 0.0 < d.command[1] <= FALLBACK_SPEED
+
+
+def test_the_counters_count(c_track, turbo, base):
+    sf = SafetyFilter(c_track, VEHICLE, turbo, base, base, budget_s=1.0)
+    base.reset()
+    sf.filter(placed(c_track, turbo, 20.0).state(), (0.0, 0.0))  # safe
+    sf.filter(placed(c_track, turbo, APPROACH_S).state(), (-0.15, 2.0))  # replaced
+    sf.filter(CarState(0.0, math.nan, 0.0, 0.0, 3.0, 0.0, 0.0), (0.05, 0.5))  # a broken estimate: falls back
+    sf.budget_s = 0.0
+    sf.filter(placed(c_track, turbo, 20.0).state(), (0.05, 0.5))  # out of time
+    assert (sf.steps, sf.interventions, sf.fallbacks, sf.timeouts, sf.errors) == (4, 3, 2, 1, 1)
+
+
+def test_the_real_controllers_are_untouched(c_track, turbo, base, sf):
+    car = placed(c_track, turbo, 5.0)
+    base.reset()
+    for _ in range(8):  # some driving, so that the Frenet hint and the last steering are set
+        base(car.state())
+        car.advance_to(car.now() + TICK)
+    before = (base._s, base._steer)
+    for proposed in ((0.0, 0.0), (-0.15, 2.0), (0.15, -0.5)):
+        sf.filter(car.state(), proposed)
+    assert (base._s, base._steer) == before
+    pp = make_controller({"name": "pp"}, c_track, VEHICLE, "turbo")
+    pp(car.state())
+    before = (pp._s, pp._steer)
+    SafetyFilter(c_track, VEHICLE, turbo, None, pp, budget_s=1.0).filter(car.state(), (0.4, 8.0))
+    assert (pp._s, pp._steer) == before
+
+
+def test_the_prediction_follows_the_simulator(c_track, turbo, base, sf):
+    """The rear axle after 0.8 s as predicted and as simulated: same model, same delay, no estimate noise."""
+    errors = []
+    for s, residual in ((4.0, (0.05, 1.0)), (12.0, (-0.08, -0.5)), (28.0, (0.0, 0.0))):
+        car = placed(c_track, turbo, s, effects=SimEffects(0.02, 0.0, 0.0, 0.0, 0.0, 0.0))
+        base.reset()
+        drive(car, base, (0.0, 0.0), 20)  # settle: the base has been driving, as the prediction assumes
+        predicted, safe = sf.predict(car.state(), residual, car.steering_angle)
+        truth = drive(car, base, residual, sf.n_ticks)
+        assert safe and len(predicted) == sf.n_ticks
+        errors.append(np.hypot(*(predicted[-1] - truth[-1])))
+    assert max(errors) < 0.01, errors  # ~1 mm
+
+
+def test_the_margin_check_is_never_optimistic(c_track, turbo, base):
+    margin = 0.1
+    sf = SafetyFilter(c_track, VEHICLE, turbo, base, base, margin=margin)
+    walls = []
+    for poly in (c_track.left, c_track.right):  # boundaries at 2 mm
+        a, b = poly, np.roll(poly, -1, axis=0)
+        walls.append((a[:, None] + np.linspace(0.0, 1.0, 50, endpoint=False)[None, :, None] * (b - a)[:, None]).reshape(-1, 2))
+    tree = cKDTree(np.vstack(walls))
+    pts = np.random.default_rng(0).uniform(c_track.left.min(axis=0), c_track.left.max(axis=0), (3000, 2))
+    safe = np.array([sf.inside(x, y)[0] for x, y in pts])
+    dist = tree.query(pts)[0]
+    truly = np.array([c_track.contains(x, y) for x, y in pts]) & (dist >= margin)
+    assert not np.any(safe & ~truly)
+    assert np.sum(truly & ~safe) < 0.05 * np.sum(truly) and np.all(dist[truly & ~safe] < margin + 0.05)
+
+
+def test_a_lidar_controller_cannot_be_predicted(c_track, turbo, base):
+    ftg = make_controller({"name": "ftg"}, c_track, VEHICLE, "turbo")
+    with pytest.raises(ValueError, match="LiDAR"):
+        SafetyFilter(c_track, VEHICLE, turbo, ftg, base)
