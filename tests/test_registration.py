@@ -79,17 +79,17 @@ def test_the_registered_env_is_the_pipelines():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    (dict(track="nowhere"), r"unknown track 'nowhere'; choose from c_track, custom, y_track"),
+    (dict(track="nowhere"), r"unknown track 'nowhere'; choose from c_track, custom, generated, y_track"),
     (dict(tires="slicks"), r"unknown tires 'slicks'; choose from tpu, turbo"),
     (dict(controller="mpc"), r"unknown residual base controller 'mpc'; choose from ftg, map, pp"),
-    (dict(overrides=["track=nowhere"]), r"Could not find 'track/nowhere'.*Available options in 'track': c_track custom y_track$"),
+    (dict(overrides=["track=nowhere"]), r"Could not find 'track/nowhere'.*Available options in 'track': c_track custom generated y_track$"),
     (dict(overrides=["controller=none"]), r"RL mode 'e2e'; use f1tenth/E2E-v0"),
 ])
 def test_bad_options_fail_with_one_line_naming_them(kwargs, match):
     with pytest.raises(ValueError, match=match) as e:
         gym.make("f1tenth/Residual-v0", **kwargs)
     assert "\n" not in str(e.value) and str(e.value).startswith("f1tenth/Residual-v0: ")
-    with pytest.raises(ValueError, match=r"^f1tenth/E2E-v0: unknown track 'nowhere'; choose from c_track, custom, y_track$"):
+    with pytest.raises(ValueError, match=r"^f1tenth/E2E-v0: unknown track 'nowhere'; choose from c_track, custom, generated, y_track$"):
         gym.make("f1tenth/E2E-v0", track="nowhere")
 
 
