@@ -88,7 +88,8 @@ def test_cli_writes_centerline_and_preview(tmp_path):
     assert np.allclose(read_centerline(tmp_path / "t" / "centerline.csv"), generate_centerline(4, 60.0), atol=1e-4)
     assert (tmp_path / "t" / "preview.png").stat().st_size > 1000
     bad = subprocess.run(cmd[:-2] + ["--width", "9", "--out", str(tmp_path / "u")], capture_output=True, text=True, timeout=120)
-    assert bad.returncode == 2 and "--width must be between 1.0 and 6.0 m" in bad.stderr
+    assert bad.returncode == 2 and "error: width must be a total track width between 1.0 and 6.0 m, got 9" in bad.stderr
+    assert not (tmp_path / "u").exists()
 
 
 def test_track_generated_is_one_override():
