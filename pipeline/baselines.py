@@ -18,6 +18,7 @@ from hydra import compose, initialize_config_dir
 
 from pipeline.evaluate import evaluate_config
 from pipeline.reporting.tables import format_table
+from pipeline.runs.config import generated_track
 from rl_env.factory import CONF_DIR
 
 CONDITIONS = (("c_track", "turbo"), ("c_track", "tpu"), ("y_track", "turbo"))
@@ -59,10 +60,12 @@ def main() -> None:
     conditions = [([f"track={track}", f"tires={tires}"], f"{track}_{tires}", f"{track}, {tires} tires", args.controllers)
                   for track, tires in CONDITIONS]
     for spec in args.generated:
-        seed, _, length = spec.partition(":")
-        conditions.append((["track=generated", f"track.seed={seed}", f"track.length={length}", "tires=turbo"],
-                           f"gen_s{seed}_{length}m_turbo", f"generated circuit gen_s{seed}_{length}m, turbo tires",
-                           args.generated_controllers))
+        try:
+            track = generated_track(spec)
+        except ValueError as e:
+            ap.error(f"--generated {e}")
+        conditions.append((["track=generated", f"track.seed={track['seed']}", f"track.length={track['length']}", "tires=turbo"],
+                           f"{track['name']}_turbo", f"generated circuit {track['name']}, turbo tires", args.generated_controllers))
     sections = []
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         for condition, folder, title, controllers in conditions:

@@ -15,7 +15,7 @@ from envs.sim import load_tires
 from envs.tracks.raceline import VelocityLimits, velocity_profile
 from envs.tracks.track import Track
 from envs.world import make_track
-from pipeline.runs.config import group_config
+from pipeline.runs.config import generated_track, group_config
 
 
 def headroom(track: Track, a_lat_max: float, margin: float, v_max: float) -> dict:
@@ -42,11 +42,10 @@ def main() -> None:
     v_max = group_config("env", "sim")["vehicle"]["v_max"]
     specs = [group_config("track", t) for t in args.tracks]
     for spec in args.generated:
-        seed, _, length = spec.partition(":")
-        if not (seed.isdigit() and length.replace(".", "", 1).isdigit()):
-            ap.error(f"--generated {spec}: expected SEED:LENGTH, e.g. 11:250")
-        specs.append({**group_config("track", "generated"), "seed": int(seed), "length": float(length),
-                      "name": f"gen_s{seed}_{length}m"})
+        try:
+            specs.append(generated_track(spec))
+        except ValueError as e:
+            ap.error(f"--generated {e}")
     print(f"| track | length [m] | planned lap at {margin:.0%} grip [s] | at 100 % [s] | gain | lap at {v_max:g} m/s |")
     print("|---|---|---|---|---|---|")
     for spec in specs:

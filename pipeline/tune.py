@@ -22,7 +22,7 @@ from controllers import make_controller
 from envs.sim import SimCar, SimEffects, VehicleParams, load_tires
 from envs.tracks import load_track
 from envs.world import make_track
-from pipeline.runs.config import group_config
+from pipeline.runs.config import generated_track
 from pipeline.runs.protocol import drive
 from rl_env.factory import CONF_DIR
 
@@ -56,12 +56,10 @@ def score(cfg: dict, tracks: list, tires, laps: int, seeds: list[int], mu_scales
 
 def generated(spec: str, tires, ap: argparse.ArgumentParser):
     """The generated circuit of ``seed:length``, with its raceline for ``tires`` (as ``track=generated``)."""
-    seed, _, length = spec.partition(":")
     try:
-        return make_track({**group_config("track", "generated"), "seed": int(seed), "length": float(length),
-                           "name": f"gen_s{seed}_{length}m"}, tires)
+        return make_track(generated_track(spec), tires)
     except ValueError as e:
-        ap.error(f"--generated {spec}: {e} (expected SEED:LENGTH, e.g. 0:250)")
+        ap.error(f"--generated {spec}: {e}")
 
 
 def main() -> None:

@@ -5,33 +5,32 @@ at -10 % grip (the controller keeps its nominal model)."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import pytest
 
 from controllers import make_controller
 from envs.sim import SimCar, SimEffects, VehicleParams, load_tires
 from envs.world import make_track
-from pipeline.runs.config import group_config
+from pipeline.runs.config import generated_track, group_config
 from pipeline.runs.protocol import drive
 
 VEH = VehicleParams()
 TURBO = load_tires("turbo")
-CIRCUITS = {(21, 45): None, (22, 150): None, (23, 400): None}
+CIRCUITS = ["21:45", "22:150", "23:400"]
 
 
-def circuit(seed: int, length: int):
-    if CIRCUITS[seed, length] is None:
-        CIRCUITS[seed, length] = make_track({**group_config("track", "generated"), "seed": seed, "length": length,
-                                             "name": f"gen_s{seed}_{length}m"}, TURBO)
-    return CIRCUITS[seed, length]
+@functools.cache
+def circuit(spec: str):
+    return make_track(generated_track(spec), TURBO)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("mu_scale", [1.0, 0.9])
-@pytest.mark.parametrize("seed, length", list(CIRCUITS))
+@pytest.mark.parametrize("spec", CIRCUITS)
 @pytest.mark.parametrize("name", ["pp", "map", "ftg"])
-def test_base_controllers_drive_clean_laps_on_unseen_circuits(name, seed, length, mu_scale):
-    track = circuit(seed, length)
+def test_base_controllers_drive_clean_laps_on_unseen_circuits(name, spec, mu_scale):
+    track = circuit(spec)
     ctrl = make_controller(group_config("controller", name), track, VEH, "turbo")
     car = SimCar(track, VEH, dataclasses.replace(TURBO, mu=TURBO.mu * mu_scale), SimEffects(), seed=0)
     trace = drive(car, ctrl, track, until=lambda laps: len(laps) >= 4, max_time=4 * track.length)

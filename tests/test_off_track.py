@@ -12,7 +12,7 @@ from controllers import make_controller
 from envs.monitor import RaceMonitor
 from envs.sim import SimCar, SimEffects, VehicleParams, load_tires
 from envs.world import make_track
-from pipeline.runs.config import group_config
+from pipeline.runs.config import generated_track, group_config
 from tests.test_rl_env import composed_env, recovery_time
 
 VEH = VehicleParams()
@@ -22,7 +22,7 @@ CIRCUIT = ("track=generated", "track.seed=0", "track.length=250")  # 254 m: 10 m
 
 @pytest.fixture(scope="module")
 def circuit():
-    return make_track({**group_config("track", "generated"), "seed": 0, "length": 250, "name": "gen_s0_250m"}, TURBO)
+    return make_track(generated_track("0:250"), TURBO)
 
 
 def starts(track) -> dict[str, float]:
