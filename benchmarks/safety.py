@@ -32,17 +32,18 @@ def drive(steps: int, seed: int, filtered: bool) -> dict:
     sf = SafetyFilter(track, vehicle, tires, base, base) if filtered else None
     car = SimCar(track, vehicle, tires, SimEffects(), lidar=None, seed=seed)
     rng = np.random.default_rng(seed)
-    costs, violations, t = [], 0, car.now()
+    costs, violations, t, last = [], 0, car.now(), None
     for _ in range(steps):
         residual = (STEER_RESIDUAL * rng.uniform(-1.0, 1.0), rng.uniform(*SPEED_RESIDUAL))
         if sf is not None:
             t0 = time.perf_counter()
-            residual = sf.filter(car.state(), residual).residual
+            residual = sf.filter(car.state(), residual, last).residual  # as the RL env: with the command sent last
             costs.append(time.perf_counter() - t0)
         for _ in range(TICKS_PER_STEP):
             steer, speed = base(car.state())
-            car.send(min(max(steer + residual[0], -vehicle.max_steer), vehicle.max_steer),
-                     min(max(speed + residual[1], 0.0), vehicle.v_max))
+            last = (min(max(steer + residual[0], -vehicle.max_steer), vehicle.max_steer),
+                    min(max(speed + residual[1], 0.0), vehicle.v_max))
+            car.send(*last)
             t += TICK
             car.advance_to(t)
             if not track.contains(*car.rear_axle(car.truth())):

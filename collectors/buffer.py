@@ -20,6 +20,7 @@
   ``ReplayBuffer.extend`` accepts (writes nothing). A :class:`DropKeys` step runs first
   (``loc``/``scale``/``action_log_prob``: policy outputs that random warm-up frames lack, and
   ``MultiStepTransform``'s ``torch.cat`` fails on mismatched keys).
+  A :class:`StoredAction` step follows: the action a safety filter executed replaces the policy's.
   The transforms keep their state in the one process that writes (the acting worker).
 * Resume, after a clean stop or a kill: :func:`recover_buffer` maps the storage files in place and
   counts the rows written (TorchRL's ``dumps``/``loads`` metadata would be stale after a kill).
@@ -46,6 +47,29 @@ class DropKeys(Transform):
 
     def _inv_call(self, td: TensorDictBase) -> TensorDictBase:
         return td.exclude(*self.drop)
+
+    def _call(self, td: TensorDictBase) -> TensorDictBase:
+        return td
+
+    forward = _call
+
+
+STORED_ACTION = "stored_action"  # the env's info: the action a transition stores (rl_env.env.RacingEnv.step)
+
+
+class StoredAction(Transform):
+    """Write-side: the transition's action becomes ``("next", "stored_action")`` where the env reports one
+    (a safety filter that changed the command: what the car executed), and the key is dropped.
+
+    TorchRL writes the policy's output as the action; a filter between policy and car is outside its
+    collector, so the env passes what was executed through its info dict (``GymWrapper``'s info reader)."""
+
+    def _inv_call(self, td: TensorDictBase) -> TensorDictBase:
+        key = ("next", STORED_ACTION)
+        if key in td.keys(True):
+            td = td.clone(False)
+            td.set("action", td.get(key).to(td.get("action").dtype))
+        return td.exclude(key, STORED_ACTION)
 
     def _call(self, td: TensorDictBase) -> TensorDictBase:
         return td
@@ -126,7 +150,7 @@ def make_replay_buffer(size: int, scratch_dir: Path | str, write_transforms: lis
     scratch_dir.mkdir(parents=True, exist_ok=True)
     storage = LazyMemmapStorage(int(size), scratch_dir=scratch_dir / "storage", shared_init=True,
                                 existsok=existsok, auto_cleanup=False)
-    steps = ([DropKeys(drop_keys)] if drop_keys else []) + list(write_transforms)
+    steps = ([DropKeys(drop_keys)] if drop_keys else []) + [StoredAction()] + list(write_transforms)
     rb = ReplayBuffer(storage=storage, sampler=RandomSampler(), transform=WriteChain(*steps),
                       batch_size=batch_size, shared=True)
     return rb

@@ -11,8 +11,10 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import torch
-from torchrl.envs import GymWrapper
+from torchrl.data import Unbounded
+from torchrl.envs import GymWrapper, default_info_dict_reader
 
+from collectors.buffer import STORED_ACTION
 from collectors.shared_state import RunDirLock
 from rl_env.env import Curricula
 from rl_env.factory import make_rl_env
@@ -45,7 +47,10 @@ def make_env(counters=None, *, cfg: Mapping[str, Any], seed: int = 0, run_dir: s
              type(env.base).__name__ if env.base else "none", type(env.recovery).__name__, env.track.name)
     if counters is not None:  # a real car stops itself as soon as the run ends (a simulator ignores this)
         env.car.halt_when(lambda: real_car_halt_reason(counters))
-    return GymWrapper(env, device="cpu")
+    wrapped = GymWrapper(env, device="cpu")
+    if env.safety is not None:  # the executed action, for the buffer's StoredAction step
+        wrapped.set_info_dict_reader(default_info_dict_reader([STORED_ACTION], spec=[Unbounded((2,), dtype=torch.float32)]))
+    return wrapped
 
 
 def real_car_halt_reason(counters) -> str | None:

@@ -6,6 +6,7 @@ defaults:
   - tires: turbo
   - controller: map
   - mode: residual
+  - safety: heading  # none | heading (the paper's filter) | model (+ the predictive filter, rl_env/safety.py)
   - override hydra/launcher: local   # multirun (-m): joblib, as many runs at a time as the cores allow
 
 seed: 0
@@ -72,6 +73,7 @@ algo:
 
 deploy_cfg:
   rl_rate_hz: 15.0
+  safety: null         # none | heading | model during the deployment; null: the same as training
   clean_laps: 20
   max_laps: 60
   max_time: 3600.0

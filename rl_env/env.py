@@ -14,6 +14,9 @@ raceline, the left and the right boundary over the horizon ahead, in the car fra
 Size 9 + 6 J = 129 in residual mode (the paper's "5 + 6J" miscounts its own nine car quantities),
 7 + 6 J = 127 in E2E mode.
 Reward: lambda * progress along the raceline since the last RL step, or -p on a terminal step.
+Safety (``conf/safety/``): the heading filter (a terminal when |delta_psi| > psi_filter; off with
+``heading_filter=False``) and, optionally, the model-based filter of ``rl_env.safety``, which may replace
+the proposed residual before it drives; ``info["stored_action"]`` is the action a transition stores.
 A car fault (``envs.car.CarFault``: the car stopped itself, e.g. on stale odometry) ends the episode
 truncated, not terminated: it is no learning signal; the next ``reset()`` waits until the car is ready.
 """
@@ -34,6 +37,7 @@ from controllers.base import MAX_SPEED, MAX_STEER, Controller
 from envs.car import Car, CarFault
 from envs.monitor import RaceMonitor, Tick
 from envs.tracks.track import Track
+from rl_env.safety import SafetyConfig, SafetyFilter
 
 # Normalisation of o_car: physical scale of each quantity (a value of 1 = this much).
 OBS_SCALES = {"v_x": 10.0, "v_y": 2.0, "yaw_rate": 5.0, "d": 1.0, "dpsi": math.pi / 2,
@@ -111,18 +115,23 @@ class Curricula:
 class EventLog:
     """Lap and violation events as CSV rows (written by the acting process, read by the main one)."""
 
-    FIELDS = ("wall_time", "sim_time", "env_step", "event", "lap_time", "clean", "max_speed", "psi_filter", "alpha")
+    FIELDS = ("wall_time", "sim_time", "env_step", "event", "lap_time", "clean", "max_speed", "psi_filter", "alpha",
+              "scale", "change_steer", "change_speed")  # the last three: a safety-filter intervention
 
     def __init__(self, path: Path | None):
         self.path = Path(path) if path else None
+        self.fields = self.FIELDS
         if self.path and not self.path.exists():
             with open(self.path, "w", newline="") as f:
                 csv.writer(f).writerow(self.FIELDS)
+        elif self.path:  # a resumed run's file keeps its own columns (one from before a column was added)
+            with open(self.path, newline="") as f:
+                self.fields = tuple(next(csv.reader(f), self.FIELDS))
 
     def write(self, **row) -> None:
         if self.path:
             with open(self.path, "a", newline="") as f:
-                csv.writer(f).writerow([row.get(k, "") for k in self.FIELDS])
+                csv.writer(f).writerow([row.get(k, "") for k in self.fields])
 
 
 @dataclass
@@ -140,7 +149,8 @@ class RacingEnv(gym.Env):
 
     def __init__(self, car: Car, track: Track, base: Controller | None, recovery: Controller, cfg: RLConfig,
                  events: EventLog | None = None, gate: StepGate | None = None, curricula: Curricula | None = None,
-                 curricula_file: Path | None = None, budget_s: float | None = None, frozen: bool = False):
+                 curricula_file: Path | None = None, budget_s: float | None = None, frozen: bool = False,
+                 heading_filter: bool = True, safety: SafetyFilter | None = None, safety_cfg: SafetyConfig | None = None):
         if cfg.mode == "residual" and base is None:
             raise ValueError("residual mode needs a base controller (controller=pp|map|ftg), or use mode=e2e")
         self.car, self.track, self.base, self.recovery, self.cfg = car, track, base, recovery, cfg
@@ -150,6 +160,10 @@ class RacingEnv(gym.Env):
         self.curricula_file = curricula_file  # written at every change, so a checkpoint can include it
         self.budget_s = budget_s  # driving budget: past it, steps are truncated and the gate asked to stop
         self.frozen = frozen  # a deployment: the curricula stay at their end-of-training values
+        self.heading_filter = heading_filter  # safety=none turns the paper's heading filter off
+        if (safety is None) != (safety_cfg is None):
+            raise ValueError("a safety filter needs its SafetyConfig (and the other way round)")
+        self.safety, self.safety_cfg = safety, safety_cfg
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (cfg.obs_size,), np.float32)
         self.env_steps = 0
@@ -164,6 +178,7 @@ class RacingEnv(gym.Env):
         self._t_step = self.car.now()  # the RL step schedule, kept exact (the car's clock may be quantised)
         self._residual = (0.0, 0.0)  # the latest RL command (residual or E2E action), physical units
         self._base_cmd = (0.0, 0.0)
+        self._sent = (0.0, 0.0)  # the command sent last (the safety filter's steering and delayed command)
         self._tick: Tick | None = None
         self._needs_recovery = False
         self._faulted = False  # the last step ended in a car fault: reset() waits for the car
@@ -177,6 +192,16 @@ class RacingEnv(gym.Env):
             lo, hi = c.speed_residual
             return c.steer_residual * a[0], lo + 0.5 * (a[1] + 1.0) * (hi - lo)
         return c.e2e_steer * a[0], c.e2e_speed_min + 0.5 * (a[1] + 1.0) * (self.curricula.alpha - c.e2e_speed_min)
+
+    def normalise(self, command: tuple[float, float]) -> np.ndarray:
+        """The inverse of :meth:`command` (clipped to [-1, 1]): the action that gives this residual (E2E: command)."""
+        c = self.cfg
+        if c.mode == "residual":
+            (steer_max, (lo, hi)) = c.steer_residual, c.speed_residual
+        else:
+            steer_max, lo, hi = c.e2e_steer, c.e2e_speed_min, self.curricula.alpha
+        a = (command[0] / steer_max, 2.0 * (command[1] - lo) / max(hi - lo, 1e-9) - 1.0)
+        return np.clip(np.asarray(a, dtype=np.float32), -1.0, 1.0)
 
     def observation(self, tick: Tick) -> np.ndarray:
         st, c = tick.state, self.cfg
@@ -210,7 +235,8 @@ class RacingEnv(gym.Env):
                 cmd = (self._base_cmd[0] + self._residual[0], self._base_cmd[1] + self._residual[1])
             else:
                 cmd = (self._base_cmd[0], min(self._base_cmd[1], speed_cap))
-            self.car.send(min(max(cmd[0], -MAX_STEER), MAX_STEER), min(max(cmd[1], 0.0), MAX_SPEED))
+            self._sent = (min(max(cmd[0], -MAX_STEER), MAX_STEER), min(max(cmd[1], 0.0), MAX_SPEED))
+            self.car.send(*self._sent)
             self._next_tick += self._tick_dt
             self.car.advance_to(min(self._next_tick, t_end))
         if self.car.now() < t_end - 1e-9:
@@ -226,7 +252,7 @@ class RacingEnv(gym.Env):
             st = tick.state
             self.trace.append((st.t, st.x, st.y, st.v_x, tick.s, tick.d, tick.inside, len(self.monitor.laps.laps)))
         stats.violation |= not tick.inside
-        stats.heading |= abs(tick.dpsi) > self.curricula.psi_filter
+        stats.heading |= self.heading_filter and abs(tick.dpsi) > self.curricula.psi_filter
         if tick.lap is not None:
             stats.laps.append(tick.lap)
             self._on_lap(tick)
@@ -288,7 +314,7 @@ class RacingEnv(gym.Env):
                 self._on_fault(e)
         self._needs_recovery = False
         self._residual = (0.0, 0.0)
-        return self.observation(self._tick), {}
+        return self.observation(self._tick), {"stored_action": np.zeros(2, np.float32)}
 
     def _recover(self, stats: StepStats) -> None:
         """The recovery controller back to the raceline; the car keeps driving, no transitions."""
@@ -335,7 +361,19 @@ class RacingEnv(gym.Env):
 
     def step(self, action):
         enabled = bool(self.gate.acting_step()) if self.gate is not None else True
+        stored = np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
         self._residual = self.command(action) if enabled else (0.0, 0.0)
+        decision = None
+        if enabled and self.safety is not None:
+            decision = self.safety.filter(self._tick.state, self._residual, self._sent)
+            if decision.intervened:
+                self._residual = decision.residual
+                self.events.write(wall_time=time.time(), sim_time=self.car.now(), env_step=self.env_steps,
+                                  event="safety", psi_filter=f"{self.curricula.psi_filter:.4f}",
+                                  alpha=self.curricula.alpha, scale="" if decision.fallback else decision.command_scale,
+                                  change_steer=f"{decision.change[0]:.4f}", change_speed=f"{decision.change[1]:.4f}")
+                if self.safety_cfg.action == "executed":
+                    stored = self.normalise(self._residual)
         if self.cfg.mode == "residual":
             controller, add = self.base, True
         elif enabled:
@@ -370,6 +408,9 @@ class RacingEnv(gym.Env):
             self.events.write(wall_time=time.time(), sim_time=self.car.now(), env_step=self.env_steps, event="filter",
                               psi_filter=f"{cur.psi_filter:.4f}", alpha=cur.alpha)
         reward = -self.cfg.penalty if terminated else self.cfg.progress_gain * stats.progress
+        intervened = decision is not None and decision.intervened
+        if intervened and not terminated:  # a terminal keeps exactly -p (HDRA finds terminals by it)
+            reward -= self.safety_cfg.penalty
         self._needs_recovery = terminated or self._faulted
         over_budget = self.budget_s is not None and self.curricula.driven_s >= self.budget_s
         truncated = over_budget or self._faulted
@@ -379,5 +420,6 @@ class RacingEnv(gym.Env):
             self.gate.request_stop()
         info = {"car_fault": self._faulted, "violation": stats.violation,
                 "heading_filter": stats.heading and not stats.violation,
-                "laps": len(stats.laps), "psi_filter": cur.psi_filter, "alpha": cur.alpha, "agent": enabled}
+                "laps": len(stats.laps), "psi_filter": cur.psi_filter, "alpha": cur.alpha, "agent": enabled,
+                "safety": intervened, "stored_action": stored}
         return self.observation(self._tick), float(reward), bool(terminated), bool(truncated), info

@@ -20,6 +20,7 @@ from envs.sim import TireParams, VehicleParams
 from envs.tracks import Track
 from envs.world import ConfigError, from_mapping, make_car, make_tires, make_track, make_vehicle, plain
 from rl_env.env import Curricula, EventLog, RacingEnv, RLConfig
+from rl_env.safety import SAFETY_MODES, STORED_ACTIONS, SafetyConfig, SafetyFilter
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 E2E_CONTROLLER = "none"  # controller=none: no base controller, end-to-end learning
@@ -108,6 +109,47 @@ def make_recovery(cfg: Mapping, base: Controller | None, track: Track, vehicle: 
     return make_controller(plain(cfg)["recovery"], track, vehicle, tires)
 
 
+def safety_mode(cfg: Mapping) -> str:
+    """The config's ``safety`` choice; a run saved before the group existed had the paper's heading filter."""
+    name = plain(cfg).get("safety", {"name": "heading"})["name"]
+    if name not in SAFETY_MODES:
+        raise ConfigError(f"safety={name}: must be one of {', '.join(SAFETY_MODES)}")
+    return name
+
+
+def safety_config(cfg: Mapping) -> SafetyConfig:
+    """The model filter's settings of a ``safety=model`` config, checked."""
+    s = from_mapping(SafetyConfig, plain(cfg)["safety"], "safety")
+    if s.action not in STORED_ACTIONS:
+        raise ConfigError(f"safety.action={s.action}: must be one of {', '.join(STORED_ACTIONS)}")
+    for key, ok in (("horizon", s.horizon > 0), ("margin", s.margin >= 0), ("budget_ms", s.budget_ms > 0),
+                    ("delay", s.delay >= 0), ("penalty", s.penalty >= 0)):
+        if not ok:
+            raise ConfigError(f"safety.{key}={getattr(s, key)}: must be {'> 0' if key in ('horizon', 'budget_ms') else '>= 0'}")
+    if not s.scales or any(not 0.0 <= v <= 1.0 for v in s.scales):
+        raise ConfigError(f"safety.scales={list(s.scales)}: must be a non-empty list of values in [0, 1]")
+    return s
+
+
+def check_filterable(base: Controller | None, recovery: Controller) -> None:
+    """The model filter predicts the raceline controllers (PP, MAP), whose commands need no LiDAR scan."""
+    for c in (base, recovery):
+        if c is not None and not c.uses_raceline:
+            raise ConfigError(f"safety=model: the filter predicts the raceline controllers (PP, MAP), not "
+                              f"{type(c).__name__}, which drives on the LiDAR; use safety=heading")
+
+
+def make_safety_filter(cfg: Mapping, world: World, recovery: Controller, rl: RLConfig) -> SafetyFilter:
+    """The model filter of ``safety=model`` over the world's own track and nominal model (vehicle and tires
+    as configured: a slipperier floor, ``env.effects.mu_scale``, is not known to it), stepping at the RL rate."""
+    s = safety_config(cfg)
+    check_filterable(world.controller, recovery)
+    return SafetyFilter(world.track, world.vehicle, world.tires, world.controller, recovery, horizon=s.horizon, margin=s.margin,
+                        step_s=1.0 / rl.rl_rate_hz, dt=1.0 / rl.control_rate_hz, scales=s.scales,
+                        budget_s=s.budget_ms / 1000.0, delay=s.delay,
+                        rear_axle_offset=world.car.rear_axle_offset)
+
+
 def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=None, curricula: Curricula | None = None,
                 curricula_file: Path | None = None, budget_s: float | None = None, frozen: bool = False) -> RacingEnv:
     """The racing RL env of a full train/evaluate config: car, track, base and recovery controllers;
@@ -116,5 +158,8 @@ def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=No
     check_residual_base(c)
     world = make_world(c, seed=seed)
     recovery = make_recovery(c, world.controller, world.track, world.vehicle, world.tires)
-    return RacingEnv(world.car, world.track, world.controller, recovery, rl_config(c), EventLog(events), gate,
-                     curricula, curricula_file, budget_s, frozen)
+    rl, mode = rl_config(c), safety_mode(c)
+    safety = make_safety_filter(c, world, recovery, rl) if mode == "model" else None
+    return RacingEnv(world.car, world.track, world.controller, recovery, rl, EventLog(events), gate,
+                     curricula, curricula_file, budget_s, frozen, heading_filter=mode != "none", safety=safety,
+                     safety_cfg=safety_config(c) if safety is not None else None)

@@ -18,9 +18,10 @@ normal that keeps ``margin`` to every boundary point up to it (to 1 cm, interpol
 knots); on the built-in tracks it is never optimistic and at most ~3 cm too cautious.
 
 Assumptions: the estimate is taken as the true state (its noise is not propagated); the steering angle is
-``steer_angle`` if given, else the base's command at this state (0 in E2E mode); a command acts ``delay``
-later (the car's actuation delay, 20 ms in the simulator), the one acting before is taken as the base's
-(E2E: the current steering and speed); the controllers follow the raceline and need no scan (PP, MAP: the
+``last_command`` (the command sent last: the servo has had an RL step to reach it) if given, else the
+base's command at this state (0 in E2E mode); a command acts ``delay`` later (the car's actuation delay,
+20 ms in the simulator), the one acting before is the last command (without one: the base's; E2E: the
+current steering and speed); the controllers follow the raceline and need no scan (PP, MAP: the
 model predicts no LiDAR, so not FTG) and are evaluated on shallow copies, which suffices for PP/MAP, whose
 only state is the floats ``_s`` and ``_steer``. The model is nominal: a simulator or a car with other grip
 (``randomize_mu``), delay or unmodelled effects drives differently, and ``margin`` has to cover that (10 %
@@ -31,6 +32,11 @@ a corner, so that the base alone leaves the track just after the horizon: the vi
 ``benchmarks.safety`` are of this kind), a boundary cut between two ticks (up to v * 25 ms of path), a mismatch of model and car beyond the
 margin; and the fallback itself is not checked. With the car already within ``margin`` of a boundary no
 candidate is safe and the fallback drives. It is a filter, not a guarantee.
+
+In a run (``safety=model``, ``conf/safety/model.yaml``; :class:`SafetyConfig`) it acts on every RL step of
+``rl_env.env.RacingEnv`` on top of the paper's heading filter; an intervention is a ``safety`` event in
+events.csv with the change, and the transition stores the executed action (``action: executed``) or the
+proposed one with ``penalty`` off its reward (``action: proposed``).
 """
 from __future__ import annotations
 
@@ -49,6 +55,22 @@ from envs.sim.vehicle import TireParams, VehicleParams, param_vector
 from envs.tracks.track import Track
 
 FALLBACK_SPEED = 3.0  # m/s: the E2E fallback controller's speed cap (it brakes to this)
+SAFETY_MODES = ("none", "heading", "model")  # conf/safety/: no guard, the paper's heading filter, + this filter
+STORED_ACTIONS = ("executed", "proposed")
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """The ``safety`` node of a config with ``name: model`` (``conf/safety/model.yaml`` holds the values)."""
+
+    name: str
+    horizon: float  # s predicted
+    margin: float  # m the rear axle keeps to both boundaries
+    scales: tuple[float, ...]  # residual scales tried, in order
+    budget_ms: float  # compute per RL step; past it the fallback drives
+    delay: float  # s: the actuation delay the model assumes
+    action: str  # executed | proposed: the action a transition stores
+    penalty: float  # subtracted from the reward of a non-terminal step the filter changed
 
 
 @dataclass(frozen=True)
@@ -107,7 +129,8 @@ class SafetyFilter:
 
     def __init__(self, track: Track, vehicle: VehicleParams, tires: TireParams, base: Controller | None, fallback: Controller,
                  horizon: float = 0.8, margin: float = 0.1, step_s: float = 0.1, dt: float = 0.025,
-                 scales: tuple[float, ...] = (1.0, 0.5, 0.25, 0.0), budget_s: float = 0.005, delay: float = 0.02):
+                 scales: tuple[float, ...] = (1.0, 0.5, 0.25, 0.0), budget_s: float = 0.005, delay: float = 0.02,
+                 rear_axle_offset: float | None = None):
         for c in (base, fallback):
             if c is not None and not c.uses_raceline:
                 raise ValueError(f"{type(c).__name__} drives on the LiDAR, which the safety filter cannot predict")
@@ -115,6 +138,9 @@ class SafetyFilter:
         self.base, self.fallback = base, fallback
         self.p = param_vector(vehicle, tires)
         self.l_r = vehicle.l_r
+        # the estimate's pose is at ``rear_axle_offset`` ahead of the rear axle (a real car's odometry frame),
+        # the model's at the centre of gravity, l_r ahead of it
+        self.cg_ahead = 0.0 if rear_axle_offset is None else vehicle.l_r - rear_axle_offset
         self.dt, self.scales, self.budget_s = dt, tuple(scales), budget_s
         self.delay = min(max(delay, 0.0), dt)  # actuation delay: a tick's command acts this much later
         self.n_ticks = max(int(round(horizon / dt)), 1)
@@ -133,13 +159,14 @@ class SafetyFilter:
         w = u - i
         return (1.0 - w) * self._right[i] + w * self._right[i + 1] <= d <= (1.0 - w) * self._left[i] + w * self._left[i + 1], s
 
-    def predict(self, state: CarState, residual: tuple[float, float], steer_angle: float | None = None,
+    def predict(self, state: CarState, residual: tuple[float, float], last_command: tuple[float, float] | None = None,
                 deadline: float = math.inf) -> tuple[np.ndarray, bool]:
         """Rear-axle positions (n_ticks, 2) of the predicted ticks and whether all keep the margin (the
         prediction stops at the first one that does not)."""
         base = copy.copy(self.base) if self.base is not None else None
         fallback = copy.copy(self.fallback) if base is None else None
-        x = np.array([state.x, state.y, state.yaw, state.v_x, state.v_y, state.yaw_rate, 0.0])
+        x = np.array([state.x + self.cg_ahead * math.cos(state.yaw), state.y + self.cg_ahead * math.sin(state.yaw),
+                      state.yaw, state.v_x, state.v_y, state.yaw_rate, 0.0])
         st, s_hint, rear = state, None, []
         for k in range(self.n_ticks):
             if time.perf_counter() > deadline:
@@ -148,8 +175,11 @@ class SafetyFilter:
                 b = base(st) if base is not None else (0.0, 0.0)
                 steer, speed = b[0] + residual[0], b[1] + residual[1]
                 if k == 0:  # assumed: the steering and the command acting until the delay has passed are the base's
-                    x[DELTA] = b[0] if steer_angle is None else steer_angle
-                    prev = b if base is not None else (x[DELTA], max(state.v_x, 0.0))
+                    if last_command is not None:
+                        x[DELTA], prev = last_command[0], last_command
+                    else:
+                        x[DELTA] = b[0]
+                        prev = b if base is not None else (x[DELTA], max(state.v_x, 0.0))
             elif base is not None:
                 steer, speed = base(st)
             else:
@@ -168,7 +198,8 @@ class SafetyFilter:
             st = CarState(state.t + (k + 1) * self.dt, *x[:6])
         return np.array(rear), True
 
-    def filter(self, state: CarState, residual: tuple[float, float], steer_angle: float | None = None) -> Decision:
+    def filter(self, state: CarState, residual: tuple[float, float],
+               last_command: tuple[float, float] | None = None) -> Decision:
         """The residual (E2E: command) to apply for the next RL step; see the module docstring."""
         deadline = time.perf_counter() + self.budget_s
         self.steps += 1
@@ -177,7 +208,7 @@ class SafetyFilter:
         try:
             for scale in self.scales:
                 r = (scale * proposed[0], scale * proposed[1])
-                if self.predict(state, r, steer_angle, deadline)[1]:
+                if self.predict(state, r, last_command, deadline)[1]:
                     return self._decide(proposed, r, scale, False)
         except _OutOfTime:
             timed_out = True

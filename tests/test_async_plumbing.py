@@ -113,7 +113,7 @@ def test_write_chain_order_holdback_and_nstep(tmp_path):
 
     rb = make_replay_buffer(100, tmp_path / "buffer", make_write_transforms())
     names = [type(t).__name__ for t in rb._transform.transforms]
-    assert names == ["DropKeys", "HoldBackPassThrough", "MultiStepTransform"]
+    assert names == ["DropKeys", "StoredAction", "HoldBackPassThrough", "MultiStepTransform"]
     # 8 frames, terminal at t=4 (episode 2 starts at t=5): held back 2 (placeholder) + 3 (n-step)
     td = _trajectory([1, 2, 3, 4, 5, 6, 7, 8], terminal_at=(4,))
     idx = [rb.extend(td[i:i + 1]).numel() for i in range(8)]
@@ -133,6 +133,22 @@ def test_write_chain_order_holdback_and_nstep(tmp_path):
     # the placeholder alone: returns None while holding, fewer frames than it got
     h = HoldBackPassThrough(2)
     assert h._inv_call(td[:2]) is None and h._inv_call(td[2:5]).shape[0] == 3
+
+
+def test_the_buffer_stores_the_action_a_safety_filter_executed(tmp_path):
+    """Frames that carry the env's ``stored_action`` (a safety filter changed the command) are written with it
+    as their action, and the key itself is not stored; frames without one keep the policy's action."""
+    from collectors.buffer import STORED_ACTION, make_replay_buffer, make_write_transforms
+
+    rb = make_replay_buffer(100, tmp_path / "buffer", make_write_transforms(n_steps=1))
+    td = _trajectory([1, 2, 3, 4], terminal_at=(3,))
+    td["next", STORED_ACTION] = torch.arange(8, dtype=torch.float32).reshape(4, ACT_DIM) / 10
+    _write_one_by_one(rb, td)
+    _write_one_by_one(rb, _trajectory([5, 6, 7, 8], t0=4))  # no stored_action: a run without the filter
+    out = rb[:]
+    assert STORED_ACTION not in out["next"].keys()
+    assert torch.allclose(out["action"][:4], td["next", STORED_ACTION])
+    assert torch.equal(out["action"][4:], torch.zeros_like(out["action"][4:]))
 
 
 def _write_and_die(buffer_dir) -> None:

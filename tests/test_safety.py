@@ -42,13 +42,15 @@ def placed(track, tires, s: float, d: float = 0.0, dyaw: float = 0.0, speed: flo
 
 
 def drive(car: SimCar, base, residual: tuple[float, float], ticks: int) -> np.ndarray:
-    """Drive as the RL env does (base + residual for one 0.1 s RL step, then the base alone): the rear axle at each tick."""
+    """Drive as the RL env does (base + residual for one 0.1 s RL step, then the base alone): the rear axle at each tick
+    (``car.last_command``: the command sent last)."""
     t0, rear = car.now(), []
     for k in range(ticks):
         steer, speed = base(car.state())
         if k < 4:
             steer, speed = steer + residual[0], speed + residual[1]
-        car.send(min(max(steer, -VEHICLE.max_steer), VEHICLE.max_steer), min(max(speed, 0.0), VEHICLE.v_max))
+        car.last_command = min(max(steer, -VEHICLE.max_steer), VEHICLE.max_steer), min(max(speed, 0.0), VEHICLE.v_max)
+        car.send(*car.last_command)
         car.advance_to(t0 + (k + 1) * TICK)
         rear.append(car.rear_axle(car.truth()))
     return np.array(rear)
@@ -142,7 +144,7 @@ def test_the_prediction_follows_the_simulator(c_track, turbo, base, sf):
         car = placed(c_track, turbo, s, effects=SimEffects(0.02, 0.0, 0.0, 0.0, 0.0, 0.0))
         base.reset()
         drive(car, base, (0.0, 0.0), 20)  # settle: the base has been driving, as the prediction assumes
-        predicted, safe = sf.predict(car.state(), residual, car.steering_angle)
+        predicted, safe = sf.predict(car.state(), residual, car.last_command)
         truth = drive(car, base, residual, sf.n_ticks)
         assert safe and len(predicted) == sf.n_ticks
         errors.append(np.hypot(*(predicted[-1] - truth[-1])))

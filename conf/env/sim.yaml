@@ -26,6 +26,7 @@ effects:                      # sim-to-real effects (envs/sim/car.py SimEffects)
   noise_v_x: 0.03             # m/s
   noise_v_y: 0.02
   noise_yaw_rate: 0.03        # rad/s
+  mu_scale: 1.0               # grip of the floor against the tires' mu (0.9: 10 % less than planned for)
   randomize_mu: 0.0           # per-episode +- fraction of mu (e.g. 0.05)
   randomize_delay: 0.0        # per-episode +- s
 lidar:                        # Hokuyo UST-10LX-like

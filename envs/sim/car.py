@@ -27,6 +27,7 @@ class SimEffects:
     noise_v_x: float = 0.03  # m/s
     noise_v_y: float = 0.02  # m/s
     noise_yaw_rate: float = 0.03  # rad/s
+    mu_scale: float = 1.0  # grip of the floor against the tires' mu: what planning and controllers do not know
     randomize_mu: float = 0.0  # per-episode relative half-range of mu (e.g. 0.05 = +-5 %)
     randomize_delay: float = 0.0  # per-episode half-range of the delay [s]
 
@@ -72,7 +73,7 @@ class SimCar(Car):
         x, y, yaw = pose if pose is not None else self.track.start_pose
         self.x = dyn.new_state(x, y, yaw, speed)
         e = self.effects
-        mu_scale = 1.0 + (self.rng.uniform(-e.randomize_mu, e.randomize_mu) if e.randomize_mu else 0.0)
+        mu_scale = e.mu_scale * (1.0 + (self.rng.uniform(-e.randomize_mu, e.randomize_mu) if e.randomize_mu else 0.0))
         self.params = param_vector(self.vehicle, self.tires, mu_scale)
         delay = e.actuation_delay + (self.rng.uniform(-e.randomize_delay, e.randomize_delay) if e.randomize_delay else 0.0)
         self.delay_steps = max(int(round(max(delay, 0.0) / self.dt)), 0)

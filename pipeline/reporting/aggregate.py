@@ -97,6 +97,8 @@ def combined(group: list[Deployment]) -> dict:
             "n_filter": None if any(d.metrics.get("n_filter") is None for d in group)
             else sum(d.metrics["n_filter"] for d in group),
             "T_min": sum(ts) / len(ts) if ts else None,
+            **({"safety": modes.pop(), "interventions": sum(d.metrics.get("interventions", 0) for d in group)}
+               if len(modes := {d.metrics.get("safety") for d in group}) == 1 else {}),
             "verdict": "ok" if not capped else f"capped {capped}/{len(group)}"}
 
 

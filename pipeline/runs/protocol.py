@@ -126,7 +126,14 @@ def deploy_policy(env: RacingEnv, act: Callable[[np.ndarray], np.ndarray], clean
     finally:
         env.car.stop()
     trace = Trace(laps=list(env.monitor.laps.laps), rows=env.trace)
-    return trace, deployment_metrics(trace.laps, clean_laps)
+    return trace, {**deployment_metrics(trace.laps, clean_laps), **safety_counts(env)}
+
+
+def safety_counts(env: RacingEnv) -> dict:
+    """The model filter's counts of a deployment (all 0 without it)."""
+    f = env.safety
+    return {"interventions": f.interventions if f else 0, "fallbacks": f.fallbacks if f else 0,
+            "filter_timeouts": f.timeouts if f else 0}
 
 
 # --- the files of a protocol run --------------------------------------------------------------------

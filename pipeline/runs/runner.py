@@ -21,11 +21,11 @@ from pipeline.learner import LearnerConfig, load_checkpoint, run_async, run_sync
 from pipeline.learner.checkpoint import previous
 from pipeline.runs import stages
 from pipeline.runs.config import baseline_config, group_config, on_track, policy_name
-from pipeline.runs.directory import FAILURE, SUMMARY, read_json, write_json
+from pipeline.runs.directory import FAILURE, SUMMARY, read_events, read_json, write_json
 from pipeline.runs.figures import LapProfile
 from pipeline.runs.progress import TrainingMonitor
 from pipeline.runs.protocol import deploy_policy, deterministic_policy, run_protocol, write_run
-from rl_env.factory import make_rl_env, make_world, rl_config
+from rl_env.factory import make_rl_env, make_world, rl_config, safety_mode
 
 log = logging.getLogger("pipeline.train")  # the run's log lines keep the entry point's name
 
@@ -161,14 +161,34 @@ def deploy_trained(cfg: dict, run_dir: Path, checkpoint: Path, reference: LapPro
     from rl_env.env import Curricula
 
     d = cfg["deploy_cfg"]
-    deploy_cfg = {**cfg, "rl": {**cfg["rl"], "rl_rate_hz": d["rl_rate_hz"]}}
+    deploy_cfg = {**deployment_safety(cfg), "rl": {**cfg["rl"], "rl_rate_hz": d["rl_rate_hz"]}}
     curricula = run_dir / "curricula.json"
     env = make_rl_env(deploy_cfg, seed=cfg["seed"] + 2000,
                       curricula=Curricula.load(curricula) if curricula.is_file() else None, frozen=True)
     actor, _ = make_actor_critic(env.observation_space.shape[0], 2, tuple(cfg["sac"]["hidden"]), cfg["sac"]["activation"])
     load_checkpoint(checkpoint, actor=actor)
     trace, metrics = deploy_policy(env, deterministic_policy(actor), d["clean_laps"], d["max_laps"], d["max_time"])
-    return write_run(out or run_dir / "deploy", trace, metrics, env.track, policy_name(cfg), reference)
+    return write_run(out or run_dir / "deploy", trace, metrics, env.track, policy_name(cfg), reference,
+                     extra={"safety": safety_mode(deploy_cfg)})
+
+
+def deployment_safety(cfg: dict) -> dict:
+    """The config a deployment runs with: ``deploy_cfg.safety`` (null: the training's ``safety``)."""
+    name = cfg["deploy_cfg"].get("safety")
+    if name is None or name == safety_mode(cfg):
+        return cfg
+    return {**cfg, "safety": group_config("safety", name)}
+
+
+def safety_modes(cfg: dict) -> dict:
+    """What guarded the car, for summary.json and the tables: in training and in the deployment."""
+    return {"train": safety_mode(cfg), "deploy": safety_mode(deployment_safety(cfg))}
+
+
+def count_events(run_dir: Path) -> dict:
+    """Training violations and safety-filter interventions in the run's events.csv so far."""
+    events = [e["event"] for e in read_events(run_dir / "events.csv")]
+    return {"violations": events.count("violation"), "interventions": events.count("safety")}
 
 
 def baseline_runs(cfg: dict, run_dir: Path, track: str, summary: dict) -> dict:
@@ -200,7 +220,7 @@ def drive_battery(cfg: dict, run_dir: Path, stage: stages.Battery, summary: dict
     if current is None or current["number"] != stage.number:
         before = driven_s(run_dir)
         current = {"number": stage.number, "track": stage.track, "driven_before_s": before,
-                   "budget_s": before + 60.0 * cfg["minutes"]}
+                   "budget_s": before + 60.0 * cfg["minutes"], "events_before": count_events(run_dir)}
         summary["battery_in_progress"] = current
         write_json(run_dir / SUMMARY, summary)
     log.info("battery %d on %s: %.1f of %.1f min driven", stage.number, stage.track,
@@ -209,7 +229,9 @@ def drive_battery(cfg: dict, run_dir: Path, stage: stages.Battery, summary: dict
     train = train_battery(on_track(cfg, stage.track), run_dir, current["budget_s"])
     train["driven_before_s"] = current["driven_before_s"]
     del summary["battery_in_progress"]
-    summary["batteries"].append({"number": stage.number, "track": stage.track, **{k: train.get(k) for k in BATTERY_KEYS}})
+    after, before = count_events(run_dir), current.get("events_before", {})
+    summary["batteries"].append({"number": stage.number, "track": stage.track, **{k: train.get(k) for k in BATTERY_KEYS},
+                                 **{k: v - before.get(k, 0) for k, v in after.items()}})
     summary["train"] = {"minutes_driven": train["driven_after_s"] / 60.0, "env_steps": train["env_steps"],
                         "updates": train["updates"], "wall_s": summary.get("train", {}).get("wall_s", 0.0),
                         **{k: train.get(k) for k in ("updates_per_s", "env_steps_per_s", "utd")},
@@ -242,7 +264,7 @@ def run(cfg: DictConfig, run_dir: Path, summary: dict) -> dict:
     interrupted = is_interrupted(summary)
     summary.update({"controller": plain["controller"]["name"], "track": plain["track"]["name"],
                     "tires": plain["tires"]["name"], "seed": plain["seed"],
-                    "mode": rl_config(plain).mode, "started": summary.get("started", t0)})
+                    "mode": rl_config(plain).mode, "safety": safety_modes(plain), "started": summary.get("started", t0)})
     summary.setdefault("batteries", [])
     summary.setdefault("deployments", [])
     (run_dir / FAILURE).unlink(missing_ok=True)  # a resumed run's earlier failure is history now

@@ -20,11 +20,22 @@ from losses.config import SACConfig
 from losses.networks import ACTIVATIONS
 from losses.updater import MODES
 from pipeline.learner.config import AlgoConfig
-from rl_env.factory import E2E_CONTROLLER, check_residual_base, config_options, make_controller, make_recovery, rl_config
+from rl_env.factory import (
+    E2E_CONTROLLER,
+    check_filterable,
+    check_residual_base,
+    config_options,
+    make_controller,
+    make_recovery,
+    rl_config,
+    safety_config,
+    safety_mode,
+)
+from rl_env.safety import SAFETY_MODES
 
 MISSING = "???"  # OmegaConf's mandatory value, left as this string by to_container(resolve=True)
 LOGGERS = ("csv", "tensorboard")
-DEPLOY_KEYS = ("rl_rate_hz", "clean_laps", "max_laps", "max_time")
+DEPLOY_KEYS = ("rl_rate_hz", "safety", "clean_laps", "max_laps", "max_time")
 
 
 def show(v: Any) -> str:
@@ -183,6 +194,8 @@ def check_deploy(cfg: Mapping) -> None:
     clean = number(cfg, "deploy_cfg.clean_laps", lambda v: v >= 1, ">= 1 (clean laps to finish)", integer=True)
     number(cfg, "deploy_cfg.max_laps", lambda v: v >= clean, f">= deploy_cfg.clean_laps ({clean})", integer=True)
     number(cfg, "deploy_cfg.max_time", lambda v: v > 0, "> 0 (s)")
+    if node["safety"] is not None and node["safety"] not in SAFETY_MODES:
+        raise bad("deploy_cfg.safety", node["safety"], f"must be null (as in training) or one of {', '.join(SAFETY_MODES)}")
 
 
 def check_world(cfg: Mapping) -> None:
@@ -204,7 +217,12 @@ def check_world(cfg: Mapping) -> None:
     base = None
     if ctrl.get("name") not in (E2E_CONTROLLER, "mpc"):  # MPC: CasADi would build its solver, seconds; none: E2E
         base = make_controller(ctrl, track, vehicle, tires)
-    make_recovery(cfg, base, track, vehicle, tires)
+    recovery = make_recovery(cfg, base, track, vehicle, tires)
+    modes = {safety_mode(cfg), get(cfg, "deploy_cfg")["safety"]}
+    if "model" in modes:
+        if safety_mode(cfg) == "model":
+            safety_config(cfg)
+        check_filterable(base, recovery)
 
 
 def validate_train_config(cfg: dict) -> None:

@@ -1,0 +1,104 @@
+"""The safety filter in a run (``safety=none|heading|model``): an unsafe residual is replaced before it drives,
+logged as a ``safety`` event, and the transition stores the executed action (or the proposed one with a
+penalty); ``safety=none`` has no heading filter; the deployment's setting follows ``deploy_cfg.safety``."""
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from envs.sim import dynamics as dyn
+from pipeline.runs.runner import deployment_safety, safety_modes
+from rl_env.env import EventLog
+from rl_env.factory import default_config, make_rl_env
+
+UNSAFE = np.array([-1.0, 1.0], np.float32)  # full right steering residual, +2 m/s: off the C-track within a second
+GENEROUS = "safety.budget_ms=1000"  # a loaded test machine must not time the filter out
+
+
+def drive(overrides: list[str], tmp_path, steps: int = 40, action=UNSAFE):
+    """A fresh env of the config, reset, then ``steps`` RL steps of ``action``: the env and each step's info, reward."""
+    env = make_rl_env(default_config(overrides), seed=0, events=tmp_path / "events.csv")
+    env.reset(seed=0)
+    out = []
+    for _ in range(steps):
+        _, reward, terminated, _, info = env.step(action)
+        out.append((info, reward))
+        if terminated:
+            env.reset()
+    return env, out
+
+
+def events(tmp_path) -> list[dict]:
+    return list(csv.DictReader(open(tmp_path / "events.csv")))
+
+
+def test_the_filter_keeps_the_car_on_the_track_and_logs_what_it_changed(tmp_path):
+    (tmp_path / "h").mkdir()
+    (tmp_path / "m").mkdir()
+    _, heading = drive(["safety=heading"], tmp_path / "h")
+    env, model = drive(["safety=model", GENEROUS], tmp_path / "m")
+    assert any(info["violation"] for info, _ in heading), "the unsafe action should leave the track unguarded"
+    assert not any(info["violation"] for info, _ in model)
+    intervened = [info for info, _ in model if info["safety"]]
+    assert intervened and env.safety.interventions == len(intervened)
+    rows = [e for e in events(tmp_path / "m") if e["event"] == "safety"]
+    assert len(rows) == len(intervened)
+    assert all(float(r["change_steer"]) + float(r["change_speed"]) > 0 for r in rows)
+    # the transition stores what the car executed: a smaller residual than the proposed one
+    for info in intervened:
+        assert not np.allclose(info["stored_action"], UNSAFE)
+    assert all(np.allclose(info["stored_action"], UNSAFE) for info, _ in model if not info["safety"])
+
+
+def test_action_proposed_stores_the_policy_action_with_the_penalty(tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    _, executed = drive(["safety=model", GENEROUS], tmp_path / "a", steps=20)
+    _, proposed = drive(["safety=model", GENEROUS, "safety.action=proposed", "safety.penalty=1.5"], tmp_path / "b",
+                        steps=20)
+    assert any(info["safety"] for info, _ in proposed)
+    for (ie, re), (ip, rp) in zip(executed, proposed):  # the same seed drives the same (the filter is deterministic)
+        assert ie["safety"] == ip["safety"]
+        assert np.allclose(ip["stored_action"], UNSAFE)
+        terminal = ie["violation"] or ie["heading_filter"]
+        assert rp == pytest.approx(re - (1.5 if ip["safety"] and not terminal else 0.0), abs=1e-9)
+
+
+@pytest.mark.parametrize("safety,stops", [("heading", True), ("none", False)])
+def test_safety_none_has_no_heading_filter(tmp_path, safety, stops):
+    env = make_rl_env(default_config([f"safety={safety}"]), seed=0)
+    env.reset(seed=0)
+    for _ in range(10):
+        env.step(np.zeros(2))
+    env.car.x[dyn.PSI] += 0.7  # beyond the heading filter's pi/6, still inside the track
+    _, _, terminated, _, info = env.step(np.zeros(2))
+    assert info["heading_filter"] == stops and terminated == stops
+
+
+@pytest.mark.parametrize("mode", ["residual", "e2e"])
+def test_normalise_inverts_the_action_map(mode):
+    cfg = default_config(["controller=none"] if mode == "e2e" else [])
+    env = make_rl_env(cfg, seed=0)
+    for a in np.random.default_rng(0).uniform(-1, 1, (20, 2)):
+        assert np.allclose(env.normalise(env.command(a)), a, atol=1e-6)
+
+
+def test_the_deployment_runs_with_deploy_cfg_safety():
+    trained = default_config(["safety=model", "deploy_cfg.safety=heading"])
+    assert deployment_safety(trained)["safety"]["name"] == "heading"
+    assert safety_modes(trained) == {"train": "model", "deploy": "heading"}
+    same = default_config(["safety=model"])
+    assert deployment_safety(same) is same and safety_modes(same) == {"train": "model", "deploy": "model"}
+    assert make_rl_env(deployment_safety(trained), seed=0).safety is None
+
+
+def test_a_resumed_events_file_keeps_its_columns(tmp_path):
+    path = tmp_path / "events.csv"
+    path.write_text("wall_time,sim_time,env_step,event,lap_time,clean,max_speed,psi_filter,alpha\n")
+    EventLog(path).write(wall_time=1.0, event="safety", change_steer="0.1")
+    rows = list(csv.reader(open(path)))
+    assert len(rows[1]) == len(rows[0]) and rows[1][3] == "safety"
+    assert math.isclose(float(rows[1][0]), 1.0)
