@@ -243,3 +243,34 @@ def test_a_report_generated_before_goes_into_a_combined_report_as_it_is(seeds_sw
     links = [line.split("](")[1].rstrip(")") for line in md.splitlines() if line.startswith("![")]
     assert any(link.startswith("docs/results/old_seeds/") for link in links)
     assert links and all((markdown.parent / link).is_file() for link in links)
+
+
+def test_a_safety_sweep_compares_violations_per_battery_against_the_heading_filter(tmp_path):
+    """safety=heading and safety=model arms, two seeds each, plus a variant that only its name tells apart (the
+    mismatch arm on the same track): violations and interventions per battery, the change against heading, the
+    deployment, and the cumulative-violations figure."""
+    root = tmp_path / "sweep"
+    battery = {"number": 1, "track": "c_track", "driven_before_s": 0.0, "driven_after_s": 1200.0, "wall_start": 0.0}
+    runs = [("rl_map", "heading", 0, 10, 0), ("rl_map", "heading", 1, 6, 0), ("rl_map", "model", 0, 1, 40),
+            ("rl_map", "model", 1, 3, 60), ("mismatch", "model", 0, 5, 90)]
+    for variant, safety, seed, violations, interventions in runs:
+        events = [(1.0 + k, 10.0 * k, "violation", "", "") for k in range(violations)]
+        events += [(100.0, 300.0, "lap", 9.5, 1)] + [(101.0 + k, 301.0, "safety", "", "") for k in range(interventions)]
+        run = make_run(root, f"{variant}_{safety}_s{seed}", config(seed=seed),
+                       [("1 battery", "c_track", "deploy", [(9.0, 0), (9.1, 0), (9.2, 0)], 20.0)],
+                       batteries=[{**battery, "violations": violations, "interventions": interventions}], events=events)
+        (run / ".hydra").mkdir()
+        (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump([f"+variant={variant}", f"seed={seed}",
+                                                                        f"safety={safety}"]))
+        summary = json.loads((run / "summary.json").read_text())
+        summary["safety"] = {"train": safety, "deploy": safety}
+        (run / "summary.json").write_text(json.dumps(summary))
+    md = report(root, tmp_path / "out")
+    section = md[md.index("## Safety"):md.index("## Training")]
+    heading, model = row(section, "RL-MAP, safety=heading, rl_map"), row(section, "RL-MAP, safety=model, rl_map")
+    assert heading[1:5] == ["2", "8.0 [6–10]", "0.0 [0–0]", "—"]
+    assert model[1:5] == ["2", "2.0 [1–3]", "50.0 [40–60]", "-75 %"]  # 2 against 8 per battery
+    assert model[5] == "5.0"  # the first clean lap at 300 s of driving
+    assert model[6] == "1 battery: 9.10 (0, ok)"
+    assert row(section, "RL-MAP, safety=model, mismatch")[1:5] == ["1", "5.0 [5–5]", "90.0 [90–90]", "—"]
+    assert (tmp_path / "out" / "violations_c_track_turbo.png").stat().st_size > 10_000

@@ -49,7 +49,49 @@ def arm_labels(runs: list[Run]) -> dict[Path, str]:
     for r in cfgs:
         parts = [policy_name(r.config)] + ([algo_label(r.config)] if vary_algo else [])
         labels[r.path] = ", ".join(parts + [o for o in extra[r.path] if o not in shared])
+    # a variant is named where it alone tells two arms apart in one condition (e.g. RL-MAP and RL-MAP on a
+    # car the models do not know, both on the C-track); elsewhere the policy name says it
+    groups: dict[tuple, set] = {}
+    for r in cfgs:
+        groups.setdefault(cell(r, labels), set()).add(variant(r))
+    for r in cfgs:
+        if len(groups[cell(r, labels)]) > 1 and variant(r):
+            labels[r.path] += f", {variant(r)}"
     return labels
+
+
+def variant(run: Run) -> str | None:
+    """The run's ``+variant=`` (an experiment's arm), if any."""
+    return next((o.split("=", 1)[1] for o in run.overrides if o.lstrip("+").startswith("variant=")), None)
+
+
+def without_safety(label: str) -> str:
+    """An arm's label without its safety setting (which the safety report compares)."""
+    return ", ".join(p for p in label.split(", ") if not p.startswith("safety=")) or label
+
+
+def cell(run: Run, labels: dict[Path, str]) -> tuple:
+    """The arm without its safety setting, and the condition (track, tires) of a run."""
+    return without_safety(labels[run.path]), run.config.get("track", {}).get("name"), run.config.get("tires", {}).get("name")
+
+
+def battery_counts(run: Run) -> list[dict]:
+    """Per battery of a run: its training violations and safety-filter interventions (summary.json; for runs
+    from before they were recorded there, counted from events.csv by the battery each event fell in)."""
+    batteries = run.summary.get("batteries", [])
+    if batteries and all("violations" in b for b in batteries):
+        return [{"violations": b["violations"], "interventions": b.get("interventions", 0)} for b in batteries]
+    counts = [{"violations": 0, "interventions": 0} for _ in batteries]
+    for e in run.events():
+        b = _battery_of(run, e)
+        if b is not None and e["event"] in ("violation", "safety"):
+            counts[batteries.index(b)]["violations" if e["event"] == "violation" else "interventions"] += 1
+    return counts
+
+
+def violation_times(run: Run) -> list[float]:
+    """Minutes of driving at each training violation (the safety report's curve)."""
+    return sorted(driving_time(run, e) / 60.0 for e in run.events() if e["event"] == "violation")
 
 
 def _arm_override(override: str) -> bool:

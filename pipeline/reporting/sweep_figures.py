@@ -104,3 +104,23 @@ def plot_histograms(path: Path, panels: list[tuple[str, dict[int, list[float]], 
     axes[-1, 0].set_xlabel("lap time [s]")
     fig.suptitle(title)
     return save_figure(fig, path)
+
+
+def plot_violations(path: Path, panels: dict[str, dict[str, list[tuple[list[float], float]]]], title: str) -> Path:
+    """Cumulative training violations against driving time: one panel per arm, one line per run to the end of
+    its driving, coloured by its safety setting (``panels[arm][safety]`` = (violation times, minutes driven))."""
+    settings = sorted({s for p in panels.values() for s in p})
+    colors = _colors(settings)
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)
+    for ax, (arm, by_setting) in zip(axes[0], sorted(panels.items())):
+        for setting in settings:
+            for i, (times, end) in enumerate(by_setting.get(setting, [])):
+                ax.step([0.0, *times, max(end, *times, 0.0)], [*range(len(times) + 1), len(times)], where="post",
+                        color=colors[setting], lw=1.2, label=f"safety={setting}" if i == 0 else None)
+        ax.set_title(arm, fontsize=9)
+        ax.set_xlabel("driving time [min]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0][0].set_ylabel("training violations (cumulative)")
+    fig.suptitle(title, fontsize=10)
+    return save_figure(fig, path)

@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 
 from pipeline.reporting import aggregate
 from pipeline.reporting.aggregate import Deployment
-from pipeline.reporting.sweep_figures import plot_histograms, plot_training_band, plot_training_curves
+from pipeline.reporting.sweep_figures import plot_histograms, plot_training_band, plot_training_curves, plot_violations
 from pipeline.reporting.tables import fmt, format_table
 from pipeline.runs.config import baseline_config
 from pipeline.runs.directory import Run, find_runs
@@ -167,6 +167,61 @@ def training_section(runs: list[Run], labels: dict[Path, str], deps: list[Deploy
     return text
 
 
+def _spread(x: list[int]) -> str:
+    """Mean [min–max] of per-battery counts."""
+    return f"{sum(x) / len(x):.1f} [{min(x)}–{max(x)}]" if x else "—"
+
+
+def safety_section(runs: list[Run], labels: dict[Path, str], deps: list[Deployment], out: Path) -> list[str]:
+    """Where a sweep's runs differ in their safety setting: per condition and arm, training violations and
+    filter interventions per battery, the drop in violations against ``safety=heading``, the driving time to the
+    first clean lap, the deployments; and the cumulative violations over driving time (PNG)."""
+    done = [r for r in runs if r.status == "done" and r.path in labels]
+    setting = {r.path: r.summary.get("safety", {}).get("train", "heading") for r in done}
+    if len(set(setting.values())) < 2:
+        return []
+    text = ["## Safety", "",
+            "Per arm: training boundary violations and safety-filter interventions per battery (mean over the seeds' "
+            "batteries, min–max in brackets), the change in violations per battery against the same arm with "
+            "safety=heading, minutes of driving to the first clean training lap (mean over seeds), and each "
+            "deployment's pooled t_μ with its n_bound and the runs capped.", ""]
+    for track, tires in sorted({aggregate.cell(r, labels)[1:] for r in done}):
+        here = [r for r in done if aggregate.cell(r, labels)[1:] == (track, tires)]
+        arms = sorted({labels[r.path] for r in here}, key=lambda a: (aggregate.without_safety(a), a))
+        per_battery = {a: [c for r in here if labels[r.path] == a for c in aggregate.battery_counts(r)] for a in arms}
+        lines = [f"### {track}, {tires} tires", "",
+                 "| arm | seeds | violations / battery | interventions / battery | vs heading | first clean lap [min] | "
+                 "deployments: t_μ [s] (n_bound, capped) |", "|---|---|---|---|---|---|---|"]
+        panels: dict[str, dict[str, list[tuple[list[float], float]]]] = defaultdict(lambda: defaultdict(list))
+        for a in arms:
+            mine = [r for r in here if labels[r.path] == a]
+            counts = per_battery[a]
+            v = [c["violations"] for c in counts]
+            i = [c["interventions"] for c in counts]
+            ref = next((b for b in arms if aggregate.without_safety(b) == aggregate.without_safety(a) and "safety=heading" in b), None)
+            vs = "—"
+            if ref is not None and ref != a and per_battery[ref]:
+                r_mean = sum(c["violations"] for c in per_battery[ref]) / len(per_battery[ref])
+                vs = f"{100 * (sum(v) / len(v) / r_mean - 1):+.0f} %" if v and r_mean else "—"
+            firsts = [w["first_clean_min"] for w in (aggregate.training_window(r) for r in mine)
+                      if w["first_clean_min"] is not None]
+            shown = []
+            for label in dict.fromkeys(d.label for d in deps if d.arm == a and d.label != "baseline"):
+                group = [d for d in deps if d.arm == a and d.label == label and (d.track, d.tires) == (track, tires)]
+                if group:
+                    m = aggregate.combined(group)
+                    shown.append(f"{label}: {fmt(m['t_mean'])} ({m['n_bound']}, {m['verdict']})")
+            lines.append(f"| {a} | {len(mine)} | {_spread(v)} | {_spread(i)} | {vs} | "
+                         f"{fmt(sum(firsts) / len(firsts) if firsts else None, 1)} | {'; '.join(shown) or '—'} |")
+            for r in mine:
+                panels[aggregate.without_safety(a)][setting[r.path]].append(
+                    (aggregate.violation_times(r), r.summary.get("train", {}).get("minutes_driven", 0.0)))
+        png = plot_violations(out / f"violations_{_condition(track, tires)}.png", panels,
+                              f"training violations over driving time, {track}, {tires} tires")
+        text += lines + ["", f"![violations, {track}, {tires}]({png.name})", ""]
+    return text
+
+
 def report(root: Path, out: Path, window_min: float = 3.0, title: str | None = None) -> str:
     """Write ``out/report.md`` and its figures for the run directories under ``root``; returns the Markdown."""
     root = Path(root)
@@ -191,6 +246,7 @@ def report(root: Path, out: Path, window_min: float = 3.0, title: str | None = N
              "(events.csv); wall = the run's wall time.", "", runs_table(root, runs, labels), ""]
     if deps:
         text += deployment_section(deps, base_of, out)
+    text += safety_section(runs, labels, deps, out)
     text += training_section(runs, labels, deps, base_of, out, window_min)
     md = "\n".join(text).rstrip() + "\n"
     (out / "report.md").write_text(md)
