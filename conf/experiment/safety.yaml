@@ -1,7 +1,7 @@
 # @package _global_
 # The model-based safety filter against the paper's heading filter (safety=model vs safety=heading), 3 seeds each:
 # RL-MAP on the C-track (Turbo), the same on a car the models do not know (10 % less grip, 20 ms more delay:
-# conf/variant/mismatch.yaml), E2E on the C-track over two batteries, and RL-MAP on a generated 250 m circuit.
+# conf/variant/mismatch.yaml), E2E on the C-track over two 20-min batteries, and RL-MAP on a generated 250 m circuit.
 # The filter is on in training and in the deployment (deploy_cfg.safety=null: as in training).
 #   python -m pipeline.train -m +experiment=safety
 #   python -m pipeline.report sweeps/safety/<time>

@@ -1,8 +1,8 @@
 # @package _global_
-# E2E over two batteries of the paper's 27.3 min, deployed after each (+experiment=safety).
+# E2E over two batteries of 20 min, deployed after each (+experiment=safety).
 defaults:
   - override /controller: none
   - override /mode: e2e
 
 batteries: 2
-minutes: 27.3
+minutes: 20.0
