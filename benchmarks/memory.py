@@ -90,7 +90,8 @@ def main() -> None:
     else:
         p = out["peak_rss_mib"]
         print(f"peak RSS: main {p['main']} MiB, acting {p['acting']} MiB, trainer {p['trainer']} MiB "
-              f"(acting + trainer {out['acting_plus_trainer_mib']} MiB; PSS of all three at most {out['peak_pss_all_mib']} MiB); replay buffer files "
+              f"(acting + trainer {out['acting_plus_trainer_mib']} MiB; "
+              f"PSS of all three at most {out['peak_pss_all_mib']} MiB); replay buffer files "
               f"{out['buffer_apparent_mib']} MiB allocated, {out['buffer_on_disk_mib']} MiB on disk; {out['wall_s']} s")
 
 

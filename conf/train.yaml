@@ -15,6 +15,8 @@ realtime: false        # true: the simulator runs on the wall clock, exactly the
 batteries: 1           # batteries of `minutes` each, in one process (the later ones resume the first), each followed by a deployment
 transfer_track: null   # a built-in track (conf/track/): after the first battery, deploy there zero-shot, then drive the other batteries there (few-shot)
 references: []         # reference controllers (conf/controller/) deployed with the protocol next to the base controller, e.g. [mpc]
+init_from: null        # a trainer checkpoint (a run's learner/checkpoint.pt, or a pretrained one) whose actor, critics,
+                       # targets and entropy coefficient a fresh run starts from; its optimizer and replay buffer start empty
 resume: null           # a run directory to continue for `batteries` more (counters, buffer, curricula, networks, optimizers)
 checkpoint_every_min: 2.0   # of driving
 deploy: true           # run the deployment protocol on the trained policy afterwards

@@ -92,6 +92,8 @@ def main(cfg: DictConfig) -> None:
     started = False
     try:
         if not cfg.resume:  # a resumed run takes its saved config (pipeline.runs.runner.open_run)
+            if isinstance(cfg.init_from, str):  # the saved config names the file wherever the run goes on
+                cfg.init_from = str(Path(cfg.init_from).absolute())
             validate_train_config(OmegaConf.to_container(cfg, resolve=True))
         run_dir, cfg, summary = open_run(cfg, run_dir, list(HydraConfig.get().overrides.task))
         started = True

@@ -365,7 +365,8 @@ class RacingEnv(gym.Env):
         self._residual = self.command(action) if enabled else (0.0, 0.0)
         decision = None
         if enabled and self.safety is not None:
-            decision = self.safety.filter(self._tick.state, self._residual, self._sent)
+            st = self._tick.state  # the estimate, as old as the car's odometry: the filter drives it to now
+            decision = self.safety.filter(st, self._residual, self._sent, age=self.car.now() - st.t)
             if decision.intervened:
                 self._residual = decision.residual
                 self.events.write(wall_time=time.time(), sim_time=self.car.now(), env_step=self.env_steps,

@@ -21,7 +21,8 @@ Assumptions: the estimate is taken as the true state (its noise is not propagate
 ``last_command`` (the command sent last: the servo has had an RL step to reach it) if given, else the
 base's command at this state (0 in E2E mode); a command acts ``delay`` later (the car's actuation delay,
 20 ms in the simulator), the one acting before is the last command (without one: the base's; E2E: the
-current steering and speed); the controllers follow the raceline and need no scan (PP, MAP: the
+current steering and speed); an estimate ``age`` seconds old (a real car's odometry) is first driven forward
+that long on the last command; the controllers follow the raceline and need no scan (PP, MAP: the
 model predicts no LiDAR, so not FTG) and are evaluated on shallow copies, which suffices for PP/MAP, whose
 only state is the floats ``_s`` and ``_steer``. The model is nominal: a simulator or a car with other grip
 (``randomize_mu``), delay or unmodelled effects drives differently, and ``margin`` has to cover that (10 %
@@ -55,6 +56,7 @@ from envs.sim.vehicle import TireParams, VehicleParams, param_vector
 from envs.tracks.track import Track
 
 FALLBACK_SPEED = 3.0  # m/s: the E2E fallback controller's speed cap (it brakes to this)
+MAX_AGE = 0.1  # s: an estimate older than this is predicted from as if it were this old (the car stops on stale odometry)
 SAFETY_MODES = ("none", "heading", "model")  # conf/safety/: no guard, the paper's heading filter, + this filter
 STORED_ACTIONS = ("executed", "proposed")
 
@@ -147,6 +149,10 @@ class SafetyFilter:
         self.n_step = max(int(round(step_s / dt)), 1)
         self._left, self._right = clearance(track, margin)
         integrate(new_state(), 0.0, 0.0, self.p, dt, 1)  # load the compiled kernel now, not within a step's budget
+        x0, y0, yaw0, _ = self.curve.at(0.0)
+        for c in (base, fallback):  # and the controllers' first calls (MAP: ~10 ms), on copies
+            if c is not None:
+                copy.copy(c)(CarState(0.0, x0, y0, yaw0, 1.0, 0.0, 0.0))
         self.steps = self.interventions = self.fallbacks = self.timeouts = self.errors = 0
 
     def inside(self, x: float, y: float, s_hint: float | None = None) -> tuple[bool, float]:
@@ -160,14 +166,21 @@ class SafetyFilter:
         return (1.0 - w) * self._right[i] + w * self._right[i + 1] <= d <= (1.0 - w) * self._left[i] + w * self._left[i + 1], s
 
     def predict(self, state: CarState, residual: tuple[float, float], last_command: tuple[float, float] | None = None,
-                deadline: float = math.inf) -> tuple[np.ndarray, bool]:
+                deadline: float = math.inf, age: float = 0.0) -> tuple[np.ndarray, bool]:
         """Rear-axle positions (n_ticks, 2) of the predicted ticks and whether all keep the margin (the
-        prediction stops at the first one that does not)."""
+        prediction stops at the first one that does not). ``age``: how old the estimate is (a real car's
+        odometry: 5-20 ms); with ``last_command`` the car is first driven that long on it."""
         base = copy.copy(self.base) if self.base is not None else None
         fallback = copy.copy(self.fallback) if base is None else None
         x = np.array([state.x + self.cg_ahead * math.cos(state.yaw), state.y + self.cg_ahead * math.sin(state.yaw),
                       state.yaw, state.v_x, state.v_y, state.yaw_rate, 0.0])
         st, s_hint, rear = state, None, []
+        age = min(max(age, 0.0), MAX_AGE)
+        if last_command is not None and age > 0.0:
+            x[DELTA] = last_command[0]
+            n = max(int(math.ceil(age / self.dt)), 1)
+            integrate(x, *last_command, self.p, age / n, n)
+            st = CarState(state.t + age, *x[:6])
         for k in range(self.n_ticks):
             if time.perf_counter() > deadline:
                 raise _OutOfTime
@@ -195,11 +208,11 @@ class SafetyFilter:
             ok, s_hint = self.inside(*rear[-1], s_hint)
             if not ok:
                 return np.array(rear), False
-            st = CarState(state.t + (k + 1) * self.dt, *x[:6])
+            st = CarState(state.t + age + (k + 1) * self.dt, *x[:6])
         return np.array(rear), True
 
     def filter(self, state: CarState, residual: tuple[float, float],
-               last_command: tuple[float, float] | None = None) -> Decision:
+               last_command: tuple[float, float] | None = None, age: float = 0.0) -> Decision:
         """The residual (E2E: command) to apply for the next RL step; see the module docstring."""
         deadline = time.perf_counter() + self.budget_s
         self.steps += 1
@@ -208,7 +221,7 @@ class SafetyFilter:
         try:
             for scale in self.scales:
                 r = (scale * proposed[0], scale * proposed[1])
-                if self.predict(state, r, last_command, deadline)[1]:
+                if self.predict(state, r, last_command, deadline, age)[1]:
                     return self._decide(proposed, r, scale, False)
         except _OutOfTime:
             timed_out = True

@@ -14,8 +14,14 @@ from tests.rosutil import ros  # noqa: F401  (the ros fixture)
 pytestmark = pytest.mark.slow
 
 DOMAIN = 61  # test_ros_car 21-22, test_ros_sim 31-33, test_ros_run 41, test_ros_faults 51-53
-UNSAFE = np.array([1.0, 1.0], np.float32)  # full-left steering residual, maximum speed residual
+# full-right steering residual and the maximum speed residual: from the start line of the C-track this heads
+# for the outer (right) wall of the first left-hand corner (full left stays inside there: the heading filter
+# ends the episode first, with no intervention)
+UNSAFE = np.array([-1.0, 1.0], np.float32)
 UNSAFE_STEPS = 25
+# conf/safety/model.yaml, but a margin of 0.2 m: over ROS on a loaded test machine a command reaches the simulator
+# node up to tens of ms later than the 20 ms the model assumes, and the margin has to cover that (as on a car: its
+# latency); with 0.1 m the car left the track in about 1 of 5 runs beside a sweep (2 runs on the 2 cores)
 
 
 def test_the_model_filter_keeps_the_ros_car_on_the_track(ros, tmp_path):  # noqa: F811
@@ -30,8 +36,8 @@ def test_the_model_filter_keeps_the_ros_car_on_the_track(ros, tmp_path):  # noqa
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("ros_run", overrides=[f"env.ros.domain_id={DOMAIN}", "env.ros.wait_for_data_s=60",
                                             "env.ros.stale_odom_s=0.3",  # tolerant of a loaded machine
-                                            "controller=map", "safety=model",
-                                            "safety.budget_ms=200"])  # no timeouts on a loaded 2-core machine
+                                            "controller=map", "safety=model", "safety.margin=0.2",
+                                            "safety.budget_ms=50"])  # no timeout on a loaded test machine
     cfg = OmegaConf.to_container(cfg, resolve=True)
     vehicle = make_vehicle(cfg["env"])
     sim = start_sim_node(domain_id=DOMAIN)
@@ -44,6 +50,10 @@ def test_the_model_filter_keeps_the_ros_car_on_the_track(ros, tmp_path):  # noqa
         assert env.car.rear_axle_offset == pytest.approx(vehicle.l_r)
         assert env.safety.cg_ahead == pytest.approx(vehicle.l_r - env.car.rear_axle_offset)
         env.reset()
+        st = env.car.state()  # the filter's rear axle (its model CG, l_r behind) is the one the violation check uses
+        c, s = np.cos(st.yaw), np.sin(st.yaw)
+        rear = (st.x + (env.safety.cg_ahead - env.safety.l_r) * c, st.y + (env.safety.cg_ahead - env.safety.l_r) * s)
+        assert rear == pytest.approx(env.car.rear_axle(st))
         zero = np.zeros(2, np.float32)
         for _ in range(3):  # a safe action passes unchanged
             _, _, terminated, truncated, info = env.step(zero)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import subprocess
 import sys
 
@@ -84,3 +85,30 @@ def test_resume_of_a_directory_that_is_not_a_run_is_a_clear_error(tmp_path):
                           f"hydra.run.dir={tmp_path / 'hydra'}"], capture_output=True,
                          text=True, timeout=120)
     assert out.returncode != 0 and "is not a training run directory" in out.stdout + out.stderr
+
+
+def test_init_from_starts_a_fresh_run_from_a_checkpoints_networks(tmp_path):
+    """``init_from=<checkpoint>``: the actor, critics and entropy coefficient come from it, the optimizer,
+    counters and buffer start fresh; a checkpoint whose networks do not fit is one line, exit 2."""
+    first, second = tmp_path / "first", tmp_path / "second"
+    small = ("deploy=false", "baseline=false", "sac.warmup_frames=64", "sac.batch_size=64")
+    train("minutes=0.5", *small, f"hydra.run.dir={first}")
+    saved = torch.load(first / "learner" / "checkpoint.pt", weights_only=False)
+    alpha = 0.2  # a distinctive entropy coefficient (sac.alpha_init is 1): the checkpoint's, edited
+    saved["loss"]["log_alpha"].fill_(math.log(alpha))
+    ckpt = tmp_path / "init.pt"
+    torch.save(saved, ckpt)
+    out = train("minutes=0.5", *small, f"init_from={ckpt}", f"hydra.run.dir={second}")
+    assert "networks and entropy coefficient from" in out.stdout + out.stderr
+    new = torch.load(second / "learner" / "checkpoint.pt", weights_only=False)
+    # the entropy coefficient went on from 0.2: from sac.alpha_init (1) the first run's 0.5 min ended at ~0.96
+    assert float(new["log_alpha"].exp()) < 0.5
+    buffer_len = json.loads((second / "learner" / "summary.json").read_text())["buffer_len"]
+    # counters and buffer fresh: this run's steps only (restored counters would add the first run's)
+    assert 30 < buffer_len <= new["counters"]["env_steps"] < saved["counters"]["env_steps"] + buffer_len
+    steps = [s["step"] for s in new["optimizer"]["optimizers"][0]["state"].values()]
+    assert float(steps[0]) == new["counters"]["updates"]  # a fresh optimizer: only this run's updates
+    bad = subprocess.run([sys.executable, "-m", "pipeline.train", f"init_from={ckpt}", "sac.hidden=[64,64]",
+                          f"hydra.run.dir={tmp_path / 'bad'}"], capture_output=True, text=True, timeout=120)
+    err = (bad.stdout + bad.stderr).strip().splitlines()
+    assert bad.returncode == 2 and "its networks do not fit this run: hidden [256, 256] (this run: [64, 64])" in err[-1]

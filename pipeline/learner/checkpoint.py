@@ -73,6 +73,22 @@ def read_checkpoint(path: Path) -> dict:
     raise CheckpointError(f"no readable checkpoint in {path.parent}: " + "; ".join(errors))
 
 
+NETWORK_KEYS = ("obs_dim", "act_dim")  # of a checkpoint's learner config; with sac.hidden and sac.activation
+
+
+def check_networks(path: Path, config: dict) -> None:
+    """A checkpoint's networks fit a learner config (its ``LearnerConfig.to_dict()``): the observation and
+    action sizes, the hidden layers and the activation; else a one-line :class:`CheckpointError`."""
+    saved = read_checkpoint(path).get("config") or {}
+    want = {**{k: config[k] for k in NETWORK_KEYS}, "hidden": list(config["sac"]["hidden"]),
+            "activation": config["sac"]["activation"]}
+    got = {**{k: saved.get(k) for k in NETWORK_KEYS}, "hidden": list(saved.get("sac", {}).get("hidden") or []),
+           "activation": saved.get("sac", {}).get("activation")}
+    diff = [f"{k} {got[k]} (this run: {want[k]})" for k in want if got[k] != want[k]]
+    if diff:
+        raise CheckpointError(f"{path}: its networks do not fit this run: " + ", ".join(diff))
+
+
 def load_checkpoint(path: Path, actor=None, loss=None, updater=None) -> dict:
     """Load the latest readable checkpoint (see :func:`read_checkpoint`) into the given modules."""
     state = read_checkpoint(path)

@@ -97,7 +97,7 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
               env_kwargs: dict | None = None, total_env_steps: int | None = None,
               max_wall_s: float | None = None, write_transforms: list | None = None,
               resume_from: Path | None = None, resume_buffer: bool = False, lock_dir: Path | None = None,
-              on_tick: Callable[[RunState], None] | None = None) -> dict:
+              init_from: Path | None = None, on_tick: Callable[[RunState], None] | None = None) -> dict:
     """Acting process + training process until ``total_env_steps`` or ``max_wall_s``.
 
     ``env_factory(counters=..., **env_kwargs) -> EnvBase`` (module-level; called in the acting
@@ -107,7 +107,8 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
     placeholder + MultiStepTransform(3, 0.96)). ``resume_from``: a trainer checkpoint (actor,
     critics, optimizers, counters); ``resume_buffer``: map ``run_dir/buffer`` in place, with every
     transition written before (``collectors.buffer.recover_buffer``); ``lock_dir``: the run directory
-    the trainer holds (``collectors.shared_state.RunDirLock``).
+    the trainer holds (``collectors.shared_state.RunDirLock``). ``init_from``: without ``resume_from``, a
+    checkpoint whose networks and entropy coefficient the run starts from (fresh optimizer, counters, buffer).
     ``on_tick(state)``: called every orchestrator tick (~10 ms) with a :class:`RunState`
     (e.g. ``state.counters.request_stop()``).
     Returns a summary dict (counts, rates, trainer death report, paths), also written to
@@ -141,6 +142,9 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
     if resume_from is not None:
         st = load_checkpoint(resume_from, actor=actor)
         counters.restore(st.get("counters", {}))
+    elif init_from is not None:
+        load_checkpoint(init_from, actor=actor)
+        log.info("run_async: networks and entropy coefficient from %s", init_from)
     weights = SharedWeights(actor)
     weights.publish(actor)
     err_file = run_dir / "trainer_error.txt"
@@ -149,7 +153,8 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
 
     collector = make_collector(env_factory, actor, rb, counters=counters, env_kwargs=env_kwargs)
     try:
-        trainer = start_trainer(rb, counters, weights, cfg, run_dir, resume_from, lock_dir)
+        trainer = start_trainer(rb, counters, weights, cfg, run_dir, resume_from, lock_dir,
+                                init_from if resume_from is None else None)
         collector.start()
     except BaseException:
         counters.request_stop()

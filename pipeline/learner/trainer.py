@@ -77,8 +77,9 @@ class RateLimit:
 
 
 def train_loop(rb, counters: SharedCounters, weights: SharedWeights, cfg: LearnerConfig,
-               run_dir: Path, resume_from: Path | None = None) -> dict:
-    """The training process body (also callable in-process for debugging)."""
+               run_dir: Path, resume_from: Path | None = None, init_from: Path | None = None) -> dict:
+    """The training process body (also callable in-process for debugging); ``init_from``: networks and
+    entropy coefficient from a checkpoint, a fresh optimizer."""
     torch.set_num_threads(1)
     # Adam's exp_avg_sq drifts into fp32 denormals after a few hundred updates (checked:
     # 6.7 -> 9.1 ms/update without this); flushing them to zero is numerically harmless.
@@ -88,6 +89,8 @@ def train_loop(rb, counters: SharedCounters, weights: SharedWeights, cfg: Learne
     actor, loss, updater = build_learner(cfg)
     if resume_from is not None:
         load_checkpoint(resume_from, actor=actor, loss=loss, updater=updater)
+    elif init_from is not None:
+        load_checkpoint(init_from, actor=actor, loss=loss)
     else:
         _, w = weights.read()  # start from the acting policy's weights (copied in place, so the
         TensorDict.from_module(actor).data.update_(w)  # loss keeps sharing the actor's tensors)
@@ -144,20 +147,20 @@ def train_loop(rb, counters: SharedCounters, weights: SharedWeights, cfg: Learne
     return {"updates": n}
 
 
-def _trainer_entry(rb, counters, weights, cfg, run_dir, resume_from, lock_dir):
+def _trainer_entry(rb, counters, weights, cfg, run_dir, resume_from, lock_dir, init_from=None):
     """Process target: run :func:`train_loop`, leave the traceback in run_dir on failure."""
     hold = RunDirLock.join(lock_dir) if lock_dir is not None else None  # noqa: F841 - open while training
     try:
-        train_loop(rb, counters, weights, cfg, run_dir, resume_from)
+        train_loop(rb, counters, weights, cfg, run_dir, resume_from, init_from)
     except BaseException:
         Path(run_dir, "trainer_error.txt").write_text(traceback.format_exc())
         raise
 
 
-def start_trainer(rb, counters, weights, cfg, run_dir, resume_from=None, lock_dir=None):
+def start_trainer(rb, counters, weights, cfg, run_dir, resume_from=None, lock_dir=None, init_from=None):
     """The training process (spawn); ``lock_dir``: the run directory it holds (``RunDirLock``)."""
     ctx = mp.get_context("spawn")
     proc = ctx.Process(target=_trainer_entry, name="trainer",
-                       args=(rb, counters, weights, cfg, Path(run_dir), resume_from, lock_dir), daemon=True)
+                       args=(rb, counters, weights, cfg, Path(run_dir), resume_from, lock_dir, init_from), daemon=True)
     proc.start()
     return proc

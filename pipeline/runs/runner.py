@@ -126,7 +126,8 @@ def train_battery(cfg: dict, run_dir: Path, budget_s: float) -> dict:
         if algo["async"]:
             train = run_async(make_env, learner_dir, cfg=learner_config(cfg), env_kwargs=env_kwargs,
                               write_transforms=writes, resume_from=ckpt if ckpt.is_file() or previous(ckpt).is_file() else None,
-                              resume_buffer=resume, lock_dir=run_dir, on_tick=monitor)
+                              resume_buffer=resume, lock_dir=run_dir, on_tick=monitor,
+                              init_from=Path(cfg["init_from"]) if cfg.get("init_from") else None)
         else:
             train = run_sync(make_env, learner_dir, cfg=learner_config(cfg), env_kwargs=env_kwargs,
                              write_transforms=writes)

@@ -11,6 +11,7 @@ that a bad track, raceline, tire or vehicle file fails here with its own named e
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from envs.sim import LidarConfig, SimEffects
@@ -19,7 +20,8 @@ from envs.world import ConfigError, from_mapping, make_tires, make_track, make_v
 from losses.config import SACConfig
 from losses.networks import ACTIVATIONS
 from losses.updater import MODES
-from pipeline.learner.config import AlgoConfig
+from pipeline.learner.checkpoint import check_networks
+from pipeline.learner.config import AlgoConfig, LearnerConfig
 from rl_env.factory import (
     E2E_CONTROLLER,
     check_filterable,
@@ -134,6 +136,18 @@ def check_run(cfg: Mapping) -> None:
         raise bad("references", refs, f"must be a list of built-in controllers ({', '.join(controllers)})")
 
 
+def check_init_from(cfg: Mapping) -> None:
+    """``init_from``: null, or a readable checkpoint whose networks fit this run (one line otherwise)."""
+    path = get(cfg, "init_from")
+    if path is None:
+        return
+    if not isinstance(path, str) or not Path(path).is_file():
+        raise bad("init_from", path, "must be null or a trainer checkpoint file (e.g. <run>/learner/checkpoint.pt)")
+    if not get(cfg, "algo")["async"]:
+        raise bad("init_from", path, "works with algo.async=true (the synchronous ablation starts from scratch)")
+    check_networks(Path(path), LearnerConfig.from_run_config(cfg, obs_dim=rl_config(cfg).obs_size).to_dict())
+
+
 def check_rl(cfg: Mapping) -> None:
     for key, rule in (("rl_rate_hz", "env steps per second of driving"), ("control_rate_hz", "controller ticks per second"),
                       ("horizon", "m of raceline in the observation"), ("e2e_alpha_step", "speed curriculum step"),
@@ -238,4 +252,5 @@ def validate_train_config(cfg: dict) -> None:
     check_sac(cfg)
     check_algo(cfg)
     check_deploy(cfg)
+    check_init_from(cfg)
     check_world(cfg)
