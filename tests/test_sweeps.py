@@ -122,6 +122,14 @@ def test_every_experiment_composes_and_sweeps_what_the_paper_does(composed):
                                                                     "+variant": "circuit_250,circuit_350,circuit_450"}
     long = composed("+variant=circuit_450", "+experiment=tracks")  # RL-MAP on a generated 450 m circuit
     assert (long.track.name, long.controller.name, long.minutes) == ("gen_s13_450m", "map", 20.0)
+    assert composed("+experiment=safety").hydra.sweeper.params == {
+        "+variant": "rl_map,mismatch,e2e_2_batteries,circuit_250_map", "seed": "0,1,2", "safety": "heading,model"}
+    slippery = composed("+variant=mismatch", "safety=model", "+experiment=safety")  # models planned for more grip
+    assert (slippery.env.effects.mu_scale, slippery.env.effects.actuation_delay, slippery.safety.delay) == (0.9, 0.04, 0.02)
+    e2e_safe = composed("+variant=e2e_2_batteries", "safety=model", "+experiment=safety")
+    assert (e2e_safe.controller.name, e2e_safe.batteries, e2e_safe.safety.name, e2e_safe.deploy_cfg.safety) == (
+        "none", 2, "model", None)
+    assert composed("+variant=circuit_250_map", "+experiment=safety").track.name == "gen_s11_250m"
     tpu = composed("+variant=c_track_tpu", "+experiment=seeds")
     assert (tpu.track.name, tpu.tires.name, list(tpu.references)) == ("c_track", "tpu", ["mpc"])
     assert list(composed("+variant=c_track_tpu", "seed=2", "+experiment=seeds").references) == []  # MPC once per condition

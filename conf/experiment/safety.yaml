@@ -5,9 +5,7 @@
 # The filter is on in training and in the deployment (deploy_cfg.safety=null: as in training).
 #   python -m pipeline.train -m +experiment=safety
 #   python -m pipeline.report sweeps/safety/<time>
-defaults:
-  - override /track: c_track
-  - override /tires: turbo
+# The track is train.yaml's (the C-track) unless the arm names one: an override here would replace the arm's.
 
 hydra:
   sweep:
