@@ -29,7 +29,7 @@ def drive(steps: int, seed: int, filtered: bool) -> dict:
     tires, vehicle = load_tires("turbo"), VehicleParams()
     track = load_track("c_track", tires=tires)
     base = make_controller({"name": "map"}, track, vehicle, "turbo")
-    sf = SafetyFilter(track, vehicle, tires, base, base) if filtered else None
+    sf = SafetyFilter(track, vehicle, tires, base, base, backup=(0.0, SPEED_RESIDUAL[0])) if filtered else None  # as in a run
     car = SimCar(track, vehicle, tires, SimEffects(), lidar=None, seed=seed)
     rng = np.random.default_rng(seed)
     costs, violations, t, last = [], 0, car.now(), None

@@ -371,7 +371,9 @@ class RacingEnv(gym.Env):
                 self._residual = decision.residual
                 self.events.write(wall_time=time.time(), sim_time=self.car.now(), env_step=self.env_steps,
                                   event="safety", psi_filter=f"{self.curricula.psi_filter:.4f}",
-                                  alpha=self.curricula.alpha, scale="" if decision.fallback else decision.command_scale,
+                                  alpha=self.curricula.alpha,
+                                  scale=("timeout" if decision.timed_out else "fallback") if decision.fallback
+                                  else decision.command_scale,
                                   change_steer=f"{decision.change[0]:.4f}", change_speed=f"{decision.change[1]:.4f}")
                 if self.safety_cfg.action == "executed":
                     stored = self.normalise(self._residual)

@@ -147,7 +147,8 @@ def make_safety_filter(cfg: Mapping, world: World, recovery: Controller, rl: RLC
     return SafetyFilter(world.track, world.vehicle, world.tires, world.controller, recovery, horizon=s.horizon, margin=s.margin,
                         step_s=1.0 / rl.rl_rate_hz, dt=1.0 / rl.control_rate_hz, scales=s.scales,
                         budget_s=s.budget_ms / 1000.0, delay=s.delay,
-                        rear_axle_offset=world.car.rear_axle_offset)
+                        rear_axle_offset=world.car.rear_axle_offset,
+                        backup=(0.0, rl.speed_residual[0]) if world.controller is not None else (0.0, 0.0))
 
 
 def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=None, curricula: Curricula | None = None,

@@ -3,11 +3,12 @@
 What: at each RL step, from the car's *state estimate*, the simulator's single-track Pacejka model
 (``envs.sim.dynamics``, with the filter's own nominal vehicle and tire parameters) predicts ``horizon``
 seconds of driving at the 40 Hz controller rate: for the first ``step_s`` (one RL step) the proposed
-action, then a fallback policy (residual mode: the base controller alone; E2E mode, ``base=None``: the
+action, then a fallback policy (residual mode: the base controller plus the ``backup`` residual, in a run the
+slowest speed residual, -0.5 m/s: braking helps wherever the base alone would leave; E2E mode, ``base=None``: the
 ``fallback`` controller with its speed capped at ``FALLBACK_SPEED``). An action is safe iff the rear-axle
 centre keeps at least ``margin`` to both boundaries at every predicted tick. The proposed residual (E2E: the
 command) is tried scaled by each of ``scales`` in order (1.0 = unchanged); the first safe one is applied. If
-none is, the fallback is: residual 0 (the base alone) or, in E2E mode, the fallback controller
+none is, the fallback is: the ``backup`` residual or, in E2E mode, the fallback controller
 (``Decision.command``: its speed-capped command at this state). Compute is bounded: past ``budget_s`` of wall
 time without a safe candidate the fallback is used (``timed_out``); a numerical failure (non-finite state or
 prediction) falls back too (``errors``). A step never raises.
@@ -130,14 +131,15 @@ class SafetyFilter:
     """
 
     def __init__(self, track: Track, vehicle: VehicleParams, tires: TireParams, base: Controller | None, fallback: Controller,
-                 horizon: float = 0.8, margin: float = 0.1, step_s: float = 0.1, dt: float = 0.025,
+                 horizon: float = 1.2, margin: float = 0.1, step_s: float = 0.1, dt: float = 0.025,
                  scales: tuple[float, ...] = (1.0, 0.5, 0.25, 0.0), budget_s: float = 0.005, delay: float = 0.02,
-                 rear_axle_offset: float | None = None):
+                 rear_axle_offset: float | None = None, backup: tuple[float, float] = (0.0, 0.0)):
         for c in (base, fallback):
             if c is not None and not c.uses_raceline:
                 raise ValueError(f"{type(c).__name__} drives on the LiDAR, which the safety filter cannot predict")
         self.curve = track.raceline.curve
         self.base, self.fallback = base, fallback
+        self.backup = (float(backup[0]), float(backup[1]))  # residual mode: the residual of the fallback (the base + it)
         self.p = param_vector(vehicle, tires)
         self.l_r = vehicle.l_r
         # the estimate's pose is at ``rear_axle_offset`` ahead of the rear axle (a real car's odometry frame),
@@ -195,6 +197,7 @@ class SafetyFilter:
                         prev = b if base is not None else (x[DELTA], max(state.v_x, 0.0))
             elif base is not None:
                 steer, speed = base(st)
+                steer, speed = steer + self.backup[0], speed + self.backup[1]
             else:
                 steer, speed = fallback(st)
                 speed = min(speed, FALLBACK_SPEED)
@@ -233,7 +236,7 @@ class SafetyFilter:
             if state.is_finite():
                 steer, speed = copy.copy(self.fallback)(state)
                 command = (steer, min(speed, FALLBACK_SPEED))
-        return self._decide(proposed, command or (0.0, 0.0), None, timed_out, command)
+        return self._decide(proposed, command or self.backup, None, timed_out, command)
 
     def _decide(self, proposed: tuple[float, float], applied: tuple[float, float], scale: float | None, timed_out: bool,
                 command: tuple[float, float] | None = None) -> Decision:

@@ -1,9 +1,9 @@
 # safety=model: the heading filter plus the model-based predictive filter (rl_env/safety.py): each RL step the
-# proposed residual (E2E: command) is held for one step and the fallback (the base; E2E: the recovery controller
-# braking to 3 m/s) predicted over `horizon` from the state estimate; the first scale of it that keeps the rear
-# axle `margin` inside the track is applied, else the fallback.
+# proposed residual (E2E: command) is held for one step and the fallback (the base with the slowest speed
+# residual; E2E: the recovery controller braking to 3 m/s) predicted over `horizon` from the state estimate; the
+# first scale of it that keeps the rear axle `margin` inside the track is applied, else the fallback.
 name: model
-horizon: 0.8        # s predicted
+horizon: 1.2        # s predicted (0.8 s let ~2x as many random residuals through: benchmarks/safety.py)
 margin: 0.1         # m the rear axle keeps to both boundaries
 scales: [1.0, 0.5, 0.25, 0.0]   # residual scales tried, in order (0: the base alone)
 budget_ms: 5.0      # compute per RL step; past it the step falls back (counted as a timeout)
