@@ -48,6 +48,56 @@ def resolve(dotted: str):
 # ----------------------------------------------------------------------------------------------
 # loss speed options
 # ----------------------------------------------------------------------------------------------
+def sb3_installed() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("stable_baselines3") is not None
+
+
+class _SB3Step:
+    """``step(batch)`` = one gradient step of Stable-Baselines3's ``SAC.train`` (the batch argument is
+    ignored: SB3 samples its own from its replay buffer, part of what its ``train()`` costs)."""
+
+    def __init__(self, model):
+        self.model = model
+
+    def step(self, _batch) -> None:
+        self.model.train(gradient_steps=1, batch_size=self.model.batch_size)
+
+
+def sb3_updater(sac, obs_dim: int, act_dim: int, seed: int) -> tuple[_SB3Step, dict]:
+    """SB3's SAC with this project's sizes (2 x hidden, batch, lr, gamma, tau, entropy tuning), its buffer
+    filled with 10,000 random transitions, one thread."""
+    import gymnasium as gym
+    import numpy as np
+    from stable_baselines3 import SAC
+
+    class Dummy(gym.Env):
+        observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            return np.zeros(obs_dim, np.float32), {}
+
+    model = SAC("MlpPolicy", Dummy(), learning_rate=sac.lr, buffer_size=10_000, batch_size=sac.batch_size,
+                tau=sac.tau, gamma=sac.gamma, ent_coef=f"auto_{sac.alpha_init}", learning_starts=0,
+                policy_kwargs={"net_arch": list(sac.hidden)}, seed=seed, device="cpu")
+    rng = np.random.default_rng(seed)
+    for _ in range(10_000):
+        model.replay_buffer.add(rng.standard_normal((1, obs_dim)).astype(np.float32),
+                                rng.standard_normal((1, obs_dim)).astype(np.float32),
+                                rng.uniform(-1, 1, (1, act_dim)).astype(np.float32), rng.standard_normal(1),
+                                np.array([rng.random() < 0.1]), [{}])
+    model._setup_learn(total_timesteps=1)  # the logger that train() records into
+    up = _SB3Step(model)
+    t0 = time.perf_counter()
+    up.step(None)
+    first = time.perf_counter() - t0
+    for _ in range(5):
+        up.step(None)
+    return up, {"rel_diff_vs_sacloss": None, "first_step_s": first, "rates": []}
+
+
 def bench_loss_options(modes=None, n: int = 100, rounds: int = 3, obs_dim: int = 129, act_dim: int = 2,
                        seed: int = 0, overrides=(), alpha_init: float = 0.7) -> dict:
     """updates/s of each update mode (median over interleaved rounds) + correctness.
@@ -58,6 +108,9 @@ def bench_loss_options(modes=None, n: int = 100, rounds: int = 3, obs_dim: int =
     (= -log alpha * (...)) is not 0 in the correctness check.
     Correctness: on one fixed batch and seed, the mode's loss values vs plain SACLoss.forward
     (max relative difference over loss_actor / loss_qvalue / loss_alpha / entropy).
+    With Stable-Baselines3 installed (the ``test`` extra) an ``sb3`` arm is added: its SAC's own ``train()``
+    on the same network sizes and settings, sampling each batch from its replay buffer as it does (no
+    correctness check: another implementation).
     """
     import dataclasses
 
@@ -71,11 +124,14 @@ def bench_loss_options(modes=None, n: int = 100, rounds: int = 3, obs_dim: int =
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)  # as in the trainer
     sac = dataclasses.replace(SACConfig.from_mapping(default_config(list(overrides))["sac"]), alpha_init=alpha_init)
-    modes = list(modes or ALL_MODES)
+    modes = list(modes or (ALL_MODES + (("sb3",) if sb3_installed() else ())))
     td = random_batch(sac.batch_size, obs_dim, act_dim, seed=seed, gamma=sac.gamma)
     bt = batch_tensors(td)
     ups, res = {}, {}
     for mode in modes:
+        if mode == "sb3":
+            ups[mode], res[mode] = sb3_updater(sac, obs_dim, act_dim, seed)
+            continue
         torch.manual_seed(seed)
         actor, qnet = make_actor_critic(obs_dim, act_dim, sac.hidden, sac.activation)
         loss = FastSACLoss(actor, qnet, gamma=sac.gamma, alpha_init=sac.alpha_init,
@@ -187,8 +243,8 @@ def main(argv=None) -> None:
         else:
             print(f"{'mode':20s} {'updates/s':>10s} {'rounds':>24s} {'1st step s':>10s} {'rel diff':>9s}")
             for m, r in res.items():
-                print(f"{m:20s} {r['updates_per_s']:10.1f} {str(r['rates']):>24s} "
-                      f"{r['first_step_s']:10.2f} {r['rel_diff_vs_sacloss']:9.1e}")
+                rel = "—" if r["rel_diff_vs_sacloss"] is None else f"{r['rel_diff_vs_sacloss']:9.1e}"
+                print(f"{m:20s} {r['updates_per_s']:10.1f} {str(r['rates']):>24s} {r['first_step_s']:10.2f} {rel:>9s}")
         return
     env_kwargs = json.loads(args.env_kwargs)
     out = run(args.env, args.seconds, args.mode, args.realtime, args.loss_mode, env_kwargs, args.run_dir, args.warmup,
