@@ -9,6 +9,8 @@ seed: 0
 clean_laps: 20      # violation-free flying laps to collect (the paper's protocol)
 max_laps: 60        # cap on flying laps: a hopeless run ends with the verdict "capped"
 max_time: 3600.0    # s of driving, a second cap
+policy: null        # a training run directory (or its learner/checkpoint.pt): deploy its trained policy on this
+                    # track, tires and car instead of `controller` (its own base, observation and safety settings)
 reference: null     # run directory whose fastest clean lap is the time-delta reference; null = the raceline plan
 hydra:
   run:

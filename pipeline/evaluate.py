@@ -1,6 +1,7 @@
 """The paper's deployment protocol: drive until 20 violation-free flying laps, report the metrics.
 
     python -m pipeline.evaluate controller=map track=c_track tires=turbo [reference=<run dir>]
+    python -m pipeline.evaluate policy=<training run dir> track=y_track tires=tpu   # a trained policy, zero-shot
 
 Violations do not end the run: the controller drives back to the raceline and goes on; a run
 that reaches ``max_laps`` flying laps without 20 clean ones ends with the verdict "capped".
@@ -9,21 +10,55 @@ figures into the run directory (``hydra.run.dir=...`` chooses it).
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
+from pipeline.learner.checkpoint import CHECKPOINT_NAME, previous
 from pipeline.reporting.tables import format_table
+from pipeline.runs.config import policy_name
 from pipeline.runs.errors import INPUT_ERRORS, input_error, remove_unused_run_dir
 from pipeline.runs.figures import LapProfile
 from pipeline.runs.protocol import run_protocol, write_run
+from pipeline.runs.runner import deploy_trained
 from rl_env.factory import make_world
+
+
+def policy_run(policy: str) -> tuple[Path, Path]:
+    """The training run directory and the checkpoint of ``policy=`` (a run directory or its checkpoint file)."""
+    path = Path(policy).absolute()
+    run = path.parents[1] if path.is_file() else path
+    ckpt = path if path.is_file() else run / "learner" / CHECKPOINT_NAME
+    if not (run / "config.yaml").is_file() or not (ckpt.is_file() or previous(ckpt).is_file()):
+        raise ValueError(f"policy={policy}: not a training run directory with a checkpoint "
+                         "(<run>/config.yaml and <run>/learner/checkpoint.pt)")
+    return run, ckpt
+
+
+def evaluate_policy(cfg: DictConfig, run_dir: Path) -> dict:
+    """The trained policy of ``cfg.policy`` through the protocol on this config's track, tires and car: the
+    run's own base controller, observation and safety settings, its curricula frozen at their end-of-training values."""
+    run, ckpt = policy_run(cfg.policy)
+    trained = OmegaConf.to_container(OmegaConf.load(run / "config.yaml"), resolve=True)
+    here = OmegaConf.to_container(cfg, resolve=True)
+    c = {**trained, "track": here["track"], "tires": here["tires"], "env": here["env"], "seed": here["seed"],
+         "deploy_cfg": {**trained["deploy_cfg"], "clean_laps": cfg.clean_laps, "max_laps": cfg.max_laps,
+                        "max_time": cfg.max_time}}
+    reference = LapProfile.load(Path(cfg.reference) / "best_lap.npz") if cfg.reference else None
+    summary = deploy_trained(c, run, ckpt, reference, out=run_dir)
+    summary.update({"controller": policy_name(c), "track": c["track"]["name"], "tires": c["tires"]["name"],
+                    "seed": cfg.seed, "policy": str(ckpt)})
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
 
 
 def evaluate_config(cfg: DictConfig, run_dir: Path) -> dict:
     """Build everything from the config, run the protocol, write the run directory."""
+    if cfg.policy:
+        return evaluate_policy(cfg, run_dir)
     world = make_world(cfg, seed=cfg.seed)
     tires, track, car, controller = world.tires, world.track, world.car, world.controller
     trace, metrics = run_protocol(car, controller, track, cfg.clean_laps, cfg.max_laps, cfg.max_time)
@@ -41,7 +76,8 @@ def main(cfg: DictConfig) -> None:
     except INPUT_ERRORS as e:
         remove_unused_run_dir(run_dir)
         input_error(e, "pipeline.evaluate")
-    print(format_table([(summary["controller"].upper(), summary)],
+    name = summary["controller"] if cfg.policy else summary["controller"].upper()
+    print(format_table([(name, summary)],
                        f"{summary['track']}, {summary['tires']} tires ({cfg.clean_laps} clean laps wanted)"))
     if summary["verdict"] != "ok":
         print(f"capped: only {summary['laps_clean']} clean laps in {summary['n_laps']} flying laps")

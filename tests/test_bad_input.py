@@ -337,3 +337,13 @@ def test_drive_and_evaluate_refuse_bad_input_in_one_line(tmp_path, command):
     assert out.stderr.strip().splitlines() == [f"{command}: track=generated (seed=0, length=-5, width=None, noise=0.02): "
                                                "length must be between 20 and 2000 m, got -5"]
     assert not run_dir.exists(), "nothing ran: no run directory is left behind"
+
+
+def test_evaluate_refuses_a_policy_that_is_not_a_training_run_in_one_line(tmp_path):
+    run_dir = tmp_path / "run"
+    out = subprocess.run([sys.executable, "-m", "pipeline.evaluate", f"policy={tmp_path}", f"hydra.run.dir={run_dir}"],
+                         cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr[-3000:]
+    assert out.stderr.strip().splitlines() == [f"pipeline.evaluate: policy={tmp_path}: not a training run directory with "
+                                               "a checkpoint (<run>/config.yaml and <run>/learner/checkpoint.pt)"]
+    assert not run_dir.exists()

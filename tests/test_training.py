@@ -89,7 +89,8 @@ def test_resume_of_a_directory_that_is_not_a_run_is_a_clear_error(tmp_path):
 
 def test_init_from_starts_a_fresh_run_from_a_checkpoints_networks(tmp_path):
     """``init_from=<checkpoint>``: the actor, critics and entropy coefficient come from it, the optimizer,
-    counters and buffer start fresh; a checkpoint whose networks do not fit is one line, exit 2."""
+    counters and buffer start fresh; a checkpoint whose networks do not fit is one line, exit 2. And
+    ``pipeline.evaluate policy=<run>`` deploys the trained policy on another track and tires."""
     first, second = tmp_path / "first", tmp_path / "second"
     small = ("deploy=false", "baseline=false", "sac.warmup_frames=64", "sac.batch_size=64")
     train("minutes=0.5", *small, f"hydra.run.dir={first}")
@@ -108,6 +109,15 @@ def test_init_from_starts_a_fresh_run_from_a_checkpoints_networks(tmp_path):
     assert 30 < buffer_len <= new["counters"]["env_steps"] < saved["counters"]["env_steps"] + buffer_len
     steps = [s["step"] for s in new["optimizer"]["optimizers"][0]["state"].values()]
     assert float(steps[0]) == new["counters"]["updates"]  # a fresh optimizer: only this run's updates
+    # the trained policy deployed zero-shot elsewhere: pipeline.evaluate policy=<run dir>
+    out = subprocess.run([sys.executable, "-m", "pipeline.evaluate", f"policy={first}", "track=y_track", "tires=tpu",
+                          "clean_laps=1", "max_laps=2", f"hydra.run.dir={tmp_path / 'eval'}"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    deployed = json.loads((tmp_path / "eval" / "summary.json").read_text())
+    assert (deployed["controller"], deployed["track"], deployed["tires"], deployed["safety"]) == (
+        "RL-MAP", "y_track", "tpu", "heading")
+    assert deployed["n_laps"] >= 1 and (tmp_path / "eval" / "laps.csv").is_file()
     bad = subprocess.run([sys.executable, "-m", "pipeline.train", f"init_from={ckpt}", "sac.hidden=[64,64]",
                           f"hydra.run.dir={tmp_path / 'bad'}"], capture_output=True, text=True, timeout=120)
     err = (bad.stdout + bad.stderr).strip().splitlines()
