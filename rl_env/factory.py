@@ -9,6 +9,7 @@ recovers after a terminal.
 from __future__ import annotations
 
 import dataclasses
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -139,6 +140,12 @@ def check_filterable(base: Controller | None, recovery: Controller) -> None:
                               f"{type(c).__name__}, which drives on the LiDAR; use safety=heading")
 
 
+def on_wall_clock(cfg: Mapping) -> bool:
+    """Whether the run drives on the wall clock: the real car, or the simulator with ``realtime=true``."""
+    c = plain(cfg)
+    return c["env"].get("name") == "ros" or bool(c.get("realtime", False))
+
+
 def make_safety_filter(cfg: Mapping, world: World, recovery: Controller, rl: RLConfig) -> SafetyFilter:
     """The model filter of ``safety=model`` over the world's own track and nominal model (vehicle and tires
     as configured: a slipperier floor, ``env.effects.mu_scale``, is not known to it), stepping at the RL rate."""
@@ -148,7 +155,8 @@ def make_safety_filter(cfg: Mapping, world: World, recovery: Controller, rl: RLC
                         step_s=1.0 / rl.rl_rate_hz, dt=1.0 / rl.control_rate_hz, scales=s.scales,
                         budget_s=s.budget_ms / 1000.0, delay=s.delay,
                         rear_axle_offset=world.car.rear_axle_offset,
-                        backup=(0.0, rl.speed_residual[0]) if world.controller is not None else (0.0, 0.0))
+                        backup=(0.0, rl.speed_residual[0]) if world.controller is not None else (0.0, 0.0),
+                        clock=time.perf_counter if on_wall_clock(cfg) else time.thread_time)
 
 
 def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=None, curricula: Curricula | None = None,

@@ -9,8 +9,9 @@ slowest speed residual, -0.5 m/s: braking helps wherever the base alone would le
 centre keeps at least ``margin`` to both boundaries at every predicted tick. The proposed residual (E2E: the
 command) is tried scaled by each of ``scales`` in order (1.0 = unchanged); the first safe one is applied. If
 none is, the fallback is: the ``backup`` residual or, in E2E mode, the fallback controller
-(``Decision.command``: its speed-capped command at this state). Compute is bounded: past ``budget_s`` of wall
-time without a safe candidate the fallback is used (``timed_out``); a numerical failure (non-finite state or
+(``Decision.command``: its speed-capped command at this state). Compute is bounded: past ``budget_s`` (wall
+time on a car; the thread's CPU time in a simulation, whose results must not depend on the machine's load) without
+a safe candidate the fallback is used (``timed_out``); a numerical failure (non-finite state or
 prediction) falls back too (``errors``). A step never raises.
 
 The margin check is a raceline projection (numba, with the previous tick's s as hint) against a table of
@@ -45,6 +46,7 @@ from __future__ import annotations
 import copy
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -133,7 +135,8 @@ class SafetyFilter:
     def __init__(self, track: Track, vehicle: VehicleParams, tires: TireParams, base: Controller | None, fallback: Controller,
                  horizon: float = 1.2, margin: float = 0.1, step_s: float = 0.1, dt: float = 0.025,
                  scales: tuple[float, ...] = (1.0, 0.5, 0.25, 0.0), budget_s: float = 0.005, delay: float = 0.02,
-                 rear_axle_offset: float | None = None, backup: tuple[float, float] = (0.0, 0.0)):
+                 rear_axle_offset: float | None = None, backup: tuple[float, float] = (0.0, 0.0),
+                 clock: Callable[[], float] = time.perf_counter):
         for c in (base, fallback):
             if c is not None and not c.uses_raceline:
                 raise ValueError(f"{type(c).__name__} drives on the LiDAR, which the safety filter cannot predict")
@@ -146,6 +149,8 @@ class SafetyFilter:
         # the model's at the centre of gravity, l_r ahead of it
         self.cg_ahead = 0.0 if rear_axle_offset is None else vehicle.l_r - rear_axle_offset
         self.dt, self.scales, self.budget_s = dt, tuple(scales), budget_s
+        self.clock = clock  # the budget's clock: wall time on a car; the thread's CPU time in a simulation, where
+        # another process preempting this one (a loaded machine) is not the car's compute
         self.delay = min(max(delay, 0.0), dt)  # actuation delay: a tick's command acts this much later
         self.n_ticks = max(int(round(horizon / dt)), 1)
         self.n_step = max(int(round(step_s / dt)), 1)
@@ -184,7 +189,7 @@ class SafetyFilter:
             integrate(x, *last_command, self.p, age / n, n)
             st = CarState(state.t + age, *x[:6])
         for k in range(self.n_ticks):
-            if time.perf_counter() > deadline:
+            if self.clock() > deadline:
                 raise _OutOfTime
             if k < self.n_step:
                 b = base(st) if base is not None else (0.0, 0.0)
@@ -217,7 +222,7 @@ class SafetyFilter:
     def filter(self, state: CarState, residual: tuple[float, float],
                last_command: tuple[float, float] | None = None, age: float = 0.0) -> Decision:
         """The residual (E2E: command) to apply for the next RL step; see the module docstring."""
-        deadline = time.perf_counter() + self.budget_s
+        deadline = self.clock() + self.budget_s
         self.steps += 1
         proposed = (float(residual[0]), float(residual[1]))
         timed_out = False
