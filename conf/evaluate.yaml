@@ -11,6 +11,7 @@ max_laps: 60        # cap on flying laps: a hopeless run ends with the verdict "
 max_time: 3600.0    # s of driving, a second cap
 policy: null        # a training run directory (or its learner/checkpoint.pt): deploy its trained policy on this
                     # track, tires and car instead of `controller` (its own base, observation and safety settings)
+deploy_safety: null # with policy=: none | heading | model for this deployment; null: the run's deploy_cfg.safety
 reference: null     # run directory whose fastest clean lap is the time-delta reference; null = the raceline plan
 hydra:
   run:

@@ -17,6 +17,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from envs.world import ConfigError
 from pipeline.learner.checkpoint import CHECKPOINT_NAME, previous
 from pipeline.reporting.tables import format_table
 from pipeline.runs.config import policy_name
@@ -46,7 +47,8 @@ def evaluate_policy(cfg: DictConfig, run_dir: Path) -> dict:
     here = OmegaConf.to_container(cfg, resolve=True)
     c = {**trained, "track": here["track"], "tires": here["tires"], "env": here["env"], "seed": here["seed"],
          "deploy_cfg": {**trained["deploy_cfg"], "clean_laps": cfg.clean_laps, "max_laps": cfg.max_laps,
-                        "max_time": cfg.max_time}}
+                        "max_time": cfg.max_time,
+                        **({"safety": cfg.deploy_safety} if cfg.deploy_safety is not None else {})}}
     reference = LapProfile.load(Path(cfg.reference) / "best_lap.npz") if cfg.reference else None
     summary = deploy_trained(c, run, ckpt, reference, out=run_dir)
     summary.update({"controller": policy_name(c), "track": c["track"]["name"], "tires": c["tires"]["name"],
@@ -59,6 +61,8 @@ def evaluate_config(cfg: DictConfig, run_dir: Path) -> dict:
     """Build everything from the config, run the protocol, write the run directory."""
     if cfg.policy:
         return evaluate_policy(cfg, run_dir)
+    if cfg.deploy_safety is not None:
+        raise ConfigError(f"deploy_safety={cfg.deploy_safety}: a classical controller drives unguarded; it applies with policy=")
     world = make_world(cfg, seed=cfg.seed)
     tires, track, car, controller = world.tires, world.track, world.car, world.controller
     trace, metrics = run_protocol(car, controller, track, cfg.clean_laps, cfg.max_laps, cfg.max_time)

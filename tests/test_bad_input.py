@@ -347,3 +347,10 @@ def test_evaluate_refuses_a_policy_that_is_not_a_training_run_in_one_line(tmp_pa
     assert out.stderr.strip().splitlines() == [f"pipeline.evaluate: policy={tmp_path}: not a training run directory with "
                                                "a checkpoint (<run>/config.yaml and <run>/learner/checkpoint.pt)"]
     assert not run_dir.exists()
+
+
+def test_evaluate_refuses_deploy_safety_without_a_policy_in_one_line(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "pipeline.evaluate", "deploy_safety=model",
+                          f"hydra.run.dir={tmp_path / 'run'}"], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and out.stderr.strip().splitlines() == [
+        "pipeline.evaluate: deploy_safety=model: a classical controller drives unguarded; it applies with policy="]

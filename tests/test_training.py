@@ -111,12 +111,12 @@ def test_init_from_starts_a_fresh_run_from_a_checkpoints_networks(tmp_path):
     assert float(steps[0]) == new["counters"]["updates"]  # a fresh optimizer: only this run's updates
     # the trained policy deployed zero-shot elsewhere: pipeline.evaluate policy=<run dir>
     out = subprocess.run([sys.executable, "-m", "pipeline.evaluate", f"policy={first}", "track=y_track", "tires=tpu",
-                          "clean_laps=1", "max_laps=2", f"hydra.run.dir={tmp_path / 'eval'}"],
+                          "clean_laps=1", "max_laps=2", "deploy_safety=none", f"hydra.run.dir={tmp_path / 'eval'}"],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     deployed = json.loads((tmp_path / "eval" / "summary.json").read_text())
     assert (deployed["controller"], deployed["track"], deployed["tires"], deployed["safety"]) == (
-        "RL-MAP", "y_track", "tpu", "heading")
+        "RL-MAP", "y_track", "tpu", "none")  # trained with the heading filter, deployed without (deploy_safety)
     assert deployed["n_laps"] >= 1 and (tmp_path / "eval" / "laps.csv").is_file()
     bad = subprocess.run([sys.executable, "-m", "pipeline.train", f"init_from={ckpt}", "sac.hidden=[64,64]",
                           f"hydra.run.dir={tmp_path / 'bad'}"], capture_output=True, text=True, timeout=120)
