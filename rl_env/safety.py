@@ -5,7 +5,8 @@ What: at each RL step, from the car's *state estimate*, the simulator's single-t
 seconds of driving at the 40 Hz controller rate: for the first ``step_s`` (one RL step) the proposed
 action, then a fallback policy (residual mode: the base controller plus the ``backup`` residual, in a run the
 slowest speed residual, -0.5 m/s: braking helps wherever the base alone would leave; E2E mode, ``base=None``: the
-``fallback`` controller with its speed capped at ``FALLBACK_SPEED``). An action is safe iff the rear-axle
+``fallback`` controller with its speed capped at :func:`fallback_speed`: no faster than the car drives, at
+most ``FALLBACK_SPEED``: it never speeds a slow car up). An action is safe iff the rear-axle
 centre keeps at least ``margin`` to both boundaries at every predicted tick. The proposed residual (E2E: the
 command) is tried scaled by each of ``scales`` in order (1.0 = unchanged); the first safe one is applied. If
 none is, the fallback is: the ``backup`` residual or, in E2E mode, the fallback controller
@@ -59,6 +60,13 @@ from envs.sim.vehicle import TireParams, VehicleParams, param_vector
 from envs.tracks.track import Track
 
 FALLBACK_SPEED = 3.0  # m/s: the E2E fallback controller's speed cap (it brakes to this)
+FALLBACK_MIN_SPEED = 1.0  # m/s: ... and it may drive a standing or crawling car this fast (E2E's first speed limit)
+
+
+def fallback_speed(v_x: float) -> float:
+    """The E2E fallback's speed cap at a car speed ``v_x``: the car's own speed within [1, 3] m/s (a fallback that
+    sped a slow E2E car up to 3 m/s drove it off the track in a sweep, where the policy crawled at 1 m/s)."""
+    return min(FALLBACK_SPEED, max(v_x, FALLBACK_MIN_SPEED))
 MAX_AGE = 0.1  # s: an estimate older than this is predicted from as if it were this old (the car stops on stale odometry)
 SAFETY_MODES = ("none", "heading", "model")  # conf/safety/: no guard, the paper's heading filter, + this filter
 STORED_ACTIONS = ("executed", "proposed")
@@ -205,7 +213,7 @@ class SafetyFilter:
                 steer, speed = steer + self.backup[0], speed + self.backup[1]
             else:
                 steer, speed = fallback(st)
-                speed = min(speed, FALLBACK_SPEED)
+                speed = min(speed, fallback_speed(state.v_x))
             cmd = min(max(steer, -MAX_STEER), MAX_STEER), min(max(speed, 0.0), MAX_SPEED)
             # one RK4 step per command: within 0.1 mm of the simulator's 5 ms steps over 0.8 s
             if self.delay > 0.0:
@@ -240,7 +248,7 @@ class SafetyFilter:
             command = (0.0, 0.0)  # a non-finite estimate: stop
             if state.is_finite():
                 steer, speed = copy.copy(self.fallback)(state)
-                command = (steer, min(speed, FALLBACK_SPEED))
+                command = (steer, min(speed, fallback_speed(state.v_x)))
         return self._decide(proposed, command or self.backup, None, timed_out, command)
 
     def _decide(self, proposed: tuple[float, float], applied: tuple[float, float], scale: float | None, timed_out: bool,

@@ -107,6 +107,10 @@ def test_the_time_budget_falls_back_without_failing(c_track, turbo, base):
     d = SafetyFilter(c_track, VEHICLE, turbo, None, pp, budget_s=0.0).filter(st, (0.1, 6.0))
     assert d.timed_out and d.fallback and d.command is not None and d.residual == d.command
     assert 0.0 < d.command[1] <= FALLBACK_SPEED
+    # ... and never faster than a slow car drives (at least 1 m/s): it brakes, it does not speed a crawling car up
+    crawling = placed(c_track, turbo, 20.0, speed=0.8).state()
+    d = SafetyFilter(c_track, VEHICLE, turbo, None, pp, budget_s=0.0).filter(crawling, (0.1, 0.8))
+    assert d.fallback and 0.0 < d.command[1] <= 1.0
 
 
 def test_the_counters_count(c_track, turbo, base):
