@@ -4,6 +4,7 @@ box, the filter is called at each 10 Hz RL step on the state estimate, and its r
 same seeded residuals are also driven unfiltered, for the rear-axle violations it prevents.
 
     python -m benchmarks.safety [--steps 500] [--seed 0] [--json]
+    python -m benchmarks.safety --steps 1500 --seeds 0 1 2 --horizon 0.8 --backup-speed 0   # a variant's violations
 
 The filter is single-threaded (Python plus serial numba kernels); the times are wall times per call.
 """
@@ -24,12 +25,14 @@ STEER_RESIDUAL, SPEED_RESIDUAL = 0.15, (-0.5, 2.0)  # the residual action box (c
 TICK, TICKS_PER_STEP = 0.025, 4  # 40 Hz base, 10 Hz RL
 
 
-def drive(steps: int, seed: int, filtered: bool) -> dict:
+def drive(steps: int, seed: int, filtered: bool, horizon: float = 1.2, backup_speed: float = SPEED_RESIDUAL[0],
+          budget_s: float = 0.005) -> dict:
     """``steps`` RL steps of MAP + random residuals; a car that leaves the track is put back on the raceline."""
     tires, vehicle = load_tires("turbo"), VehicleParams()
     track = load_track("c_track", tires=tires)
     base = make_controller({"name": "map"}, track, vehicle, "turbo")
-    sf = SafetyFilter(track, vehicle, tires, base, base, backup=(0.0, SPEED_RESIDUAL[0])) if filtered else None  # as in a run
+    sf = (SafetyFilter(track, vehicle, tires, base, base, horizon=horizon, backup=(0.0, backup_speed), budget_s=budget_s)
+          if filtered else None)  # by default as in a run (conf/safety/model.yaml, the slowest speed residual)
     car = SimCar(track, vehicle, tires, SimEffects(), lidar=None, seed=seed)
     rng = np.random.default_rng(seed)
     costs, violations, t, last = [], 0, car.now(), None
@@ -66,8 +69,18 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=500, help="RL steps (10 Hz: 500 = 50 s of driving)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--seeds", type=int, nargs="*", help="several seeds: only the violations, summed (a generous budget)")
+    ap.add_argument("--horizon", type=float, default=1.2, help="s predicted")
+    ap.add_argument("--backup-speed", type=float, default=SPEED_RESIDUAL[0], help="the fallback's speed residual [m/s]")
     args = ap.parse_args()
-    out = {"steps": args.steps, "seed": args.seed, **drive(args.steps, args.seed, filtered=True),
+    if args.seeds:
+        kw = {"horizon": args.horizon, "backup_speed": args.backup_speed, "budget_s": 0.1}
+        print(json.dumps({"steps": args.steps, "seeds": args.seeds, **kw,
+                          "violations": sum(drive(args.steps, s, True, **kw)["violations"] for s in args.seeds),
+                          "violations_unfiltered": sum(drive(args.steps, s, False)["violations"] for s in args.seeds)}))
+        return
+    out = {"steps": args.steps, "seed": args.seed, **drive(args.steps, args.seed, filtered=True, horizon=args.horizon,
+                                                          backup_speed=args.backup_speed),
            "violations_unfiltered": drive(args.steps, args.seed, filtered=False)["violations"]}
     if args.json:
         print(json.dumps(out))
