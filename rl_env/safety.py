@@ -32,10 +32,12 @@ only state is the floats ``_s`` and ``_steer``. The model is nominal: a simulato
 less grip moves the predicted rear axle by ~15 cm (p90) over 0.8 s; the estimate's noise by ~3 cm).
 
 What it cannot catch: a violation after the horizon (a residual that leaves the car sliding or too fast for
-a corner, so that the base alone leaves the track just after the horizon: the violations that remain in
-``benchmarks.safety`` are of this kind), a boundary cut between two ticks (up to v * 25 ms of path), a mismatch of model and car beyond the
-margin; and the fallback itself is not checked. With the car already within ``margin`` of a boundary no
-candidate is safe and the fallback drives. It is a filter, not a guarantee.
+a corner, so that even the fallback leaves the track just after the horizon: in the safety sweep every violation
+left in training followed about a second of fallbacks, and those in ``benchmarks.safety`` are of this kind), a
+boundary cut between two ticks (up to v * 25 ms of path), a mismatch of model and car beyond the margin (10 % less
+grip and 20 ms more delay kept 35 % of the violations away, against 85 % on the nominal car); and the fallback
+itself is not checked. Where the car (or the raceline: MAP passes within ~4 cm of the C-track's wall at two places)
+is within ``margin`` of a boundary no candidate is safe and the fallback drives. It is a filter, not a guarantee.
 
 In a run (``safety=model``, ``conf/safety/model.yaml``; :class:`SafetyConfig`) it acts on every RL step of
 ``rl_env.env.RacingEnv`` on top of the paper's heading filter; an intervention is a ``safety`` event in
