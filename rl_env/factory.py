@@ -146,10 +146,9 @@ def on_wall_clock(cfg: Mapping) -> bool:
     return c["env"].get("name") == "ros" or bool(c.get("realtime", False))
 
 
-def make_safety_filter(cfg: Mapping, world: World, recovery: Controller, rl: RLConfig) -> SafetyFilter:
-    """The model filter of ``safety=model`` over the world's own track and nominal model (vehicle and tires
-    as configured: a slipperier floor, ``env.effects.mu_scale``, is not known to it), stepping at the RL rate."""
-    s = safety_config(cfg)
+def make_safety_filter(cfg: Mapping, s: SafetyConfig, world: World, recovery: Controller, rl: RLConfig) -> SafetyFilter:
+    """The model filter of ``safety=model`` (settings ``s``) over the world's own track and nominal model (vehicle and
+    tires as configured: a slipperier floor, ``env.effects.mu_scale``, is not known to it), stepping at the RL rate."""
     check_filterable(world.controller, recovery)
     return SafetyFilter(world.track, world.vehicle, world.tires, world.controller, recovery, horizon=s.horizon, margin=s.margin,
                         step_s=1.0 / rl.rl_rate_hz, dt=1.0 / rl.control_rate_hz, scales=s.scales,
@@ -168,7 +167,7 @@ def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=No
     world = make_world(c, seed=seed)
     recovery = make_recovery(c, world.controller, world.track, world.vehicle, world.tires)
     rl, mode = rl_config(c), safety_mode(c)
-    safety = make_safety_filter(c, world, recovery, rl) if mode == "model" else None
+    s = safety_config(c) if mode == "model" else None
     return RacingEnv(world.car, world.track, world.controller, recovery, rl, EventLog(events), gate,
-                     curricula, curricula_file, budget_s, frozen, heading_filter=mode != "none", safety=safety,
-                     safety_cfg=safety_config(c) if safety is not None else None)
+                     curricula, curricula_file, budget_s, frozen, heading_filter=mode != "none",
+                     safety=make_safety_filter(c, s, world, recovery, rl) if s is not None else None, safety_cfg=s)
