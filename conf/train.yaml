@@ -19,6 +19,8 @@ init_from: null        # a trainer checkpoint (a run's learner/checkpoint.pt, or
                        # targets and entropy coefficient a fresh run starts from; its optimizer and replay buffer start empty
 resume: null           # a run directory to continue for `batteries` more (counters, buffer, curricula, networks, optimizers)
 checkpoint_every_min: 2.0   # of driving
+deploy_at_min: []     # minutes of driving (from the run's start) at which the policy then driving is kept
+                      # (learner/policy_<m>min.pt) and deployed after training (deploy_<m>min/): learning over driving time
 deploy: true           # run the deployment protocol on the trained policy afterwards
 baseline: true         # ... and on the base controller, for the comparison table
 

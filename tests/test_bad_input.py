@@ -119,6 +119,8 @@ CONFIGS = [
     ("minutes_zero", ["minutes=0"], "minutes=0: must be > 0"),
     ("minutes_text", ["minutes=abc"], "minutes=abc: must be a finite number"),
     ("batteries_zero", ["batteries=0"], "batteries=0: must be >= 1"),
+    ("deploy_at_negative", ["deploy_at_min=[5,-1]"], "deploy_at_min=[5, -1]: must be a list of minutes of driving > 0"),
+    ("deploy_at_scalar", ["deploy_at_min=5"], "deploy_at_min=5: must be a list"),
     ("batteries_fraction", ["batteries=1.5"], "batteries=1.5: must be an integer"),
     ("seed_text", ["seed=abc"], "seed=abc: must be an integer"),
     ("utd_zero", ["algo.utd=0"], "algo.utd=0: must be > 0"),

@@ -130,6 +130,9 @@ def test_every_experiment_composes_and_sweeps_what_the_paper_does(composed):
     assert (e2e_safe.controller.name, e2e_safe.batteries, e2e_safe.safety.name, e2e_safe.deploy_cfg.safety) == (
         "none", 2, "model", None)
     assert composed("+variant=circuit_250_map", "+experiment=safety").track.name == "gen_s11_250m"
+    assert composed("+experiment=utd").hydra.sweeper.params == {"seed": "0,1,2", "algo.utd": "3.2,6.4,12.8"}
+    fast = composed("+experiment=utd", "algo.utd=12.8")  # a 4x faster trainer; the policy deployed on the way too
+    assert (fast.controller.name, fast.minutes, list(fast.deploy_at_min), fast.algo.utd) == ("map", 20.0, [5, 10], 12.8)
     tpu = composed("+variant=c_track_tpu", "+experiment=seeds")
     assert (tpu.track.name, tpu.tires.name, list(tpu.references)) == ("c_track", "tpu", ["mpc"])
     assert list(composed("+variant=c_track_tpu", "seed=2", "+experiment=seeds").references) == []  # MPC once per condition

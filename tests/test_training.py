@@ -87,6 +87,24 @@ def test_resume_of_a_directory_that_is_not_a_run_is_a_clear_error(tmp_path):
     assert out.returncode != 0 and "is not a training run directory" in out.stdout + out.stderr
 
 
+def test_the_policy_is_deployed_at_the_minutes_of_driving_asked_for(tmp_path):
+    """``deploy_at_min``: the policy the run had after 0.4 min of driving is kept and deployed after training,
+    beside the final one, and recorded in summary.json; a minute beyond the run's driving is no deployment."""
+    train("minutes=1", "deploy_at_min=[0.4,5]", "baseline=false", "deploy_cfg.clean_laps=1", "deploy_cfg.max_laps=2",
+          "sac.warmup_frames=64", "sac.batch_size=64", f"hydra.run.dir={tmp_path}")
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    [snap] = summary["snapshots"]
+    assert (snap["minutes"], snap["dir"]) == (0.4, "deploy_0.4min") and 24.0 <= snap["driven_s"] < 40.0
+    assert json.loads((tmp_path / "deploy_0.4min" / "summary.json").read_text())["n_laps"] == snap["n_laps"] >= 1
+    early = torch.load(tmp_path / "learner" / "policy_0.4min.pt", weights_only=False)
+    final = torch.load(tmp_path / "learner" / "checkpoint.pt", weights_only=False)
+    assert 0 < early["updates"] < final["counters"]["updates"]  # an earlier policy than the final one ...
+    assert early["actor"].keys() == final["actor"].keys()
+    assert any(not torch.equal(early["actor"][k], final["actor"][k]) for k in early["actor"])  # ... with its own weights
+    assert early["curricula"]["driven_s"] <= snap["driven_s"]  # deployed with the curricula it had then
+    assert not (tmp_path / "learner" / "policy_5min.pt").exists() and (tmp_path / "deploy").is_dir()
+
+
 def test_init_from_starts_a_fresh_run_from_a_checkpoints_networks(tmp_path):
     """``init_from=<checkpoint>``: the actor, critics and entropy coefficient come from it, the optimizer,
     counters and buffer start fresh; a checkpoint whose networks do not fit is one line, exit 2. And

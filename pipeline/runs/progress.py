@@ -15,15 +15,18 @@ from pathlib import Path
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
+from pipeline.runs.snapshots import PolicySnapshots
+
 
 class TrainingMonitor:
     """Called from the orchestrator's loop (``run_async(on_tick=...)``), at most once per ``period_s``."""
 
     def __init__(self, run_dir: Path, budget_s: float, driven_before_s: float, logger: str = "csv",
-                 period_s: float = 1.0):
+                 period_s: float = 1.0, snapshots: PolicySnapshots | None = None):
         self.run_dir = Path(run_dir)
         self.logger = get_logger(logger, logger_name=str(self.run_dir / "logs"), experiment_name="train")
         self.period_s = period_s
+        self.snapshots = snapshots  # pipeline.runs.snapshots.PolicySnapshots: called with the driving time
         self._next = 0.0
         self._events_read = 0
         self._t0 = time.time()
@@ -38,6 +41,8 @@ class TrainingMonitor:
         self.laps = 0
 
     def __call__(self, state) -> None:
+        if self.snapshots is not None and self.snapshots.due:  # every tick: the driving time is saved every 5 s
+            self.snapshots(state, self._driven())
         now = time.monotonic()
         if now < self._next:
             return

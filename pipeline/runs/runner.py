@@ -25,6 +25,7 @@ from pipeline.runs.directory import FAILURE, SUMMARY, read_events, read_json, wr
 from pipeline.runs.figures import LapProfile
 from pipeline.runs.progress import TrainingMonitor
 from pipeline.runs.protocol import deploy_policy, deterministic_policy, run_protocol, write_run
+from pipeline.runs.snapshots import PolicySnapshots, snapshot_dir, snapshot_path
 from rl_env.factory import make_rl_env, make_world, rl_config, safety_mode
 
 log = logging.getLogger("pipeline.train")  # the run's log lines keep the entry point's name
@@ -121,7 +122,8 @@ def train_battery(cfg: dict, run_dir: Path, budget_s: float) -> dict:
     from collectors.env_factory import make_env
 
     t0 = time.time()
-    monitor = TrainingMonitor(run_dir, budget_s, before, logger=cfg["logger"])
+    snapshots = PolicySnapshots(run_dir, cfg["deploy_at_min"], before, budget_s)
+    monitor = TrainingMonitor(run_dir, budget_s, before, logger=cfg["logger"], snapshots=snapshots)
     try:
         if algo["async"]:
             train = run_async(make_env, learner_dir, cfg=learner_config(cfg), env_kwargs=env_kwargs,
@@ -158,16 +160,18 @@ def deploy_controller(cfg: dict, ctrl_cfg: dict, out: Path) -> dict:
 def deploy_trained(cfg: dict, run_dir: Path, checkpoint: Path, reference: LapProfile | None,
                    out: Path | None = None) -> dict:
     """The trained policy through the protocol on the config's track: deterministic actions at
-    15 Hz, fresh car; written to ``out`` (default ``run_dir/deploy``)."""
+    15 Hz, fresh car, the curricula frozen at the checkpoint's (a snapshot's own, else the run's
+    latest); written to ``out`` (default ``run_dir/deploy``)."""
     from rl_env.env import Curricula
 
     d = cfg["deploy_cfg"]
     deploy_cfg = {**deployment_safety(cfg), "rl": {**cfg["rl"], "rl_rate_hz": d["rl_rate_hz"]}}
+    actor, _ = make_actor_critic(rl_config(cfg).obs_size, 2, tuple(cfg["sac"]["hidden"]), cfg["sac"]["activation"])
+    state = load_checkpoint(checkpoint, actor=actor)
     curricula = run_dir / "curricula.json"
-    env = make_rl_env(deploy_cfg, seed=cfg["seed"] + 2000,
-                      curricula=Curricula.load(curricula) if curricula.is_file() else None, frozen=True)
-    actor, _ = make_actor_critic(env.observation_space.shape[0], 2, tuple(cfg["sac"]["hidden"]), cfg["sac"]["activation"])
-    load_checkpoint(checkpoint, actor=actor)
+    curricula = (Curricula(**state["curricula"]) if state.get("curricula")
+                 else Curricula.load(curricula) if curricula.is_file() else None)
+    env = make_rl_env(deploy_cfg, seed=cfg["seed"] + 2000, curricula=curricula, frozen=True)
     trace, metrics = deploy_policy(env, deterministic_policy(actor), d["clean_laps"], d["max_laps"], d["max_time"])
     return write_run(out or run_dir / "deploy", trace, metrics, env.track, policy_name(cfg), reference,
                      extra={"safety": safety_mode(deploy_cfg)})
@@ -247,6 +251,7 @@ def deploy_stage(cfg: dict, run_dir: Path, stage: stages.Deployment, summary: di
     best = run_dir / bases[base]["dir"] / "best_lap.npz" if bases else None
     reference = LapProfile.load(best) if best is not None and best.is_file() else None
     driven = sum(b["driven_after_s"] - b["driven_before_s"] for b in summary["batteries"] if b["track"] == stage.track)
+    deploy_snapshots(cfg, run_dir, stage.track, reference, summary)
     metrics = deploy_trained(on_track(cfg, stage.track), run_dir, run_dir / "learner" / "checkpoint.pt",
                              reference, run_dir / stage.dir)
     summary["deployments"].append({"label": stage.label, "track": stage.track, "dir": stage.dir, **metrics,
@@ -254,6 +259,21 @@ def deploy_stage(cfg: dict, run_dir: Path, stage: stages.Deployment, summary: di
     summary["policy"] = summary["deployments"][-1]
     if bases:
         summary["baseline"] = bases[base]
+
+
+def deploy_snapshots(cfg: dict, run_dir: Path, track: str, reference: LapProfile | None, summary: dict) -> None:
+    """The policies kept at ``deploy_at_min`` (``pipeline.runs.snapshots``) not deployed yet, each through
+    the protocol into ``deploy_<m>min/``, recorded in ``summary["snapshots"]`` one by one (a resume skips them)."""
+    done = {s["minutes"] for s in summary.setdefault("snapshots", [])}
+    for minutes in sorted(set(cfg["deploy_at_min"]) - done):
+        path = snapshot_path(run_dir, minutes)
+        if not path.is_file():  # beyond the run's driving, or before a resumed run's battery
+            continue
+        kept = {k: v for k, v in load_checkpoint(path).items() if k in ("driven_s", "env_steps", "updates")}
+        log.info("deployment of the policy at %g min of driving on %s", minutes, track)
+        metrics = deploy_trained(on_track(cfg, track), run_dir, path, reference, run_dir / snapshot_dir(minutes))
+        summary["snapshots"].append({"minutes": minutes, "track": track, "dir": snapshot_dir(minutes), **kept, **metrics})
+        write_json(run_dir / SUMMARY, summary)
 
 
 def run(cfg: DictConfig, run_dir: Path, summary: dict) -> dict:

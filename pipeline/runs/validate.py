@@ -124,6 +124,9 @@ def check_run(cfg: Mapping) -> None:
     number(cfg, "minutes", lambda v: v > 0, "> 0 (minutes of driving per battery)")
     number(cfg, "batteries", lambda v: v >= 1, ">= 1 (batteries of `minutes` each)", integer=True)
     number(cfg, "checkpoint_every_min", lambda v: v > 0, "> 0 (minutes of driving between checkpoints)")
+    at = get(cfg, "deploy_at_min")
+    if not isinstance(at, list) or not all(is_number(m) and math.isfinite(m) and m > 0 for m in at):
+        raise bad("deploy_at_min", at, "must be a list of minutes of driving > 0 (e.g. [5, 10]), or []")
     for key in ("realtime", "deploy", "baseline"):
         flag(cfg, key)
     choice(cfg, "logger", LOGGERS)
