@@ -274,3 +274,37 @@ def test_a_safety_sweep_compares_violations_per_battery_against_the_heading_filt
     assert model[6] == "1 battery: 9.10 (0, ok)"
     assert row(section, "RL-MAP, safety=model, mismatch")[1:5] == ["1", "5.0 [5–5]", "90.0 [90–90]", "—"]
     assert (tmp_path / "out" / "violations_c_track_turbo.png").stat().st_size > 10_000
+
+
+def test_a_utd_sweep_reports_deployment_lap_time_over_driving_time(tmp_path):
+    """Runs that deployed their policy at 5 and 10 minutes of driving (``deploy_at_min``) and after the battery,
+    at two UTDs: per arm (ordered by value, 3.2 before 12.8) the first clean training lap under MAP's t_μ, t_μ at
+    each minute over the seeds (a capped one counted), violations, updates, training wall time; and the figure."""
+    root = tmp_path / "sweep"
+    battery = {"number": 1, "track": "c_track", "driven_before_s": 0.0, "driven_after_s": 1200.0, "wall_start": 0.0}
+    base = [(11.0, 0), (11.0, 0), (11.0, 0)]
+    for utd, seed, t5, first_under in ((3.2, 0, 10.6, 400.0), (3.2, 1, 10.4, 500.0), (12.8, 0, 9.8, 120.0)):
+        events = [(1.0, 60.0, "lap", 11.5, 1), (2.0, first_under, "lap", 10.9, 1), (3.0, 700.0, "violation", "", "")]
+        run = make_run(root, f"utd{utd}_s{seed}", config(seed=seed),
+                       [("1 battery", "c_track", "deploy", [(9.0, 0), (9.2, 0), (9.1, 0)], 20.0)],
+                       [("map", "c_track", "baseline", base)],
+                       batteries=[{**battery, "wall_end": 60.0 * 10 * utd / 3.2}], events=events)
+        (run / ".hydra").mkdir()
+        (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump([f"seed={seed}", f"algo.utd={utd}"]))
+        summary = json.loads((run / "summary.json").read_text())
+        summary["train"]["updates"] = int(38400 * utd / 3.2)
+        summary["snapshots"] = [
+            {**write_laps(run / "deploy_5min", [(t5, 0), (t5, 0), (t5, 0)]), "minutes": 5, "track": "c_track",
+             "dir": "deploy_5min", "driven_s": 304.0},
+            {**write_laps(run / "deploy_10min", [(9.5, 1), (9.5, 0)] if utd == 3.2 and seed == 1 else [(9.5, 0)] * 3),
+             "minutes": 10, "track": "c_track", "dir": "deploy_10min", "driven_s": 603.0}]
+        (run / "summary.json").write_text(json.dumps(summary))
+    md = report(root, tmp_path / "out")
+    section = md[md.index("## Learning over driving time"):md.index("## Training")]
+    assert "| arm | seeds | first clean lap < MAP t_μ [min] | t_μ after 5 min [s] | t_μ after 10 min [s] | t_μ after 20 min" in section
+    slow, fast = row(section, "RL-MAP, algo.utd=3.2"), row(section, "RL-MAP, algo.utd=12.8")
+    assert section.index("algo.utd=3.2 |") < section.index("algo.utd=12.8 |")
+    assert slow[1:6] == ["2", "7.5 [6.7–8.3] (2)", "10.50 [10.40–10.60]", "9.50 [9.50–9.50], 1/2 capped", "9.10 [9.10–9.10]"]
+    assert fast[1:3] == ["1", "2.0 [2.0–2.0] (1)"] and fast[3] == "9.80 [9.80–9.80]"
+    assert slow[6:9] == ["1.0 [1–1]", "38400", "10.0"] and fast[7:9] == ["153600", "40.0"]
+    assert (tmp_path / "out" / "learning_c_track_turbo.png").stat().st_size > 10_000

@@ -204,3 +204,24 @@ def window_row(windows: list[dict]) -> dict:
             "n_filter_mean": sum(w.get("n_filter", 0) for w in windows) / n,
             "seed_range": max(means) - min(means) if len(means) > 1 else None, "seeds_with_laps": len(means),
             "first_clean_mean": sum(firsts) / len(firsts) if firsts else None, "first_clean_n": len(firsts)}
+
+
+def learning_points(run: Run) -> list[tuple[float, dict]]:
+    """(minutes of driving, deployment metrics) of a run's policy on its own track along its training: the
+    policies kept at ``deploy_at_min`` (``summary["snapshots"]``) and the deployment after each battery."""
+    track = run.config["track"]["name"]
+    points = [(s["minutes"], s) for s in run.summary.get("snapshots", []) if s["track"] == track]
+    points += [(d["T_min"], d) for d in run.summary.get("deployments", []) if d["track"] == track and d.get("T_min")]
+    return sorted(points, key=lambda p: p[0])
+
+
+def first_lap_under(run: Run, t_target: float) -> float | None:
+    """Minutes of driving to the run's first clean training lap faster than ``t_target`` (the base's t_μ)."""
+    return next((minutes for minutes, lap, _ in sorted(training_laps(run)) if lap < t_target), None)
+
+
+def training_wall_min(run: Run) -> float | None:
+    """Wall minutes of a run's batteries (training only, without the deployments)."""
+    walls = [b["wall_end"] - b["wall_start"] for b in run.summary.get("batteries", [])
+             if b.get("wall_end") is not None and b.get("wall_start") is not None]
+    return sum(walls) / 60.0 if walls else None

@@ -1,6 +1,7 @@
 """The sweep report's figures (PNG), after the paper's: lap time against driving time per arm and
 seed with the baselines' best laps (Fig. 3, 11), the mean over seeds with the min-max band
-(Fig. 6), and stacked lap-time histograms of deployments, one shade per seed (Fig. 5, 10)."""
+(Fig. 6), stacked lap-time histograms of deployments, one shade per seed (Fig. 5, 10), cumulative
+training violations (safety) and deployment t_μ against the minutes of driving the policy had had."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -123,4 +124,33 @@ def plot_violations(path: Path, panels: dict[str, dict[str, list[tuple[list[floa
         ax.legend(fontsize=8)
     axes[0][0].set_ylabel("training violations (cumulative)")
     fig.suptitle(title, fontsize=10)
+    return save_figure(fig, path)
+
+
+def plot_learning(path: Path, arms: dict[str, dict[int, Curve]], base_t: float | None, base: str, title: str) -> Path:
+    """Deployment t_μ against the minutes of driving the deployed policy had had: per arm the mean over its
+    seeds (line) with their min-max (shaded) and each seed's value (dots); the base controller's t_μ dashed.
+    ``arms[arm][seed]`` = [(minutes, t_μ)]; a deployment without clean laps has no point."""
+    colors = _colors(sorted(arms))
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for arm, seeds in sorted(arms.items()):
+        by_minute: dict[float, list[float]] = {}
+        for points in seeds.values():
+            for minutes, t in points:
+                by_minute.setdefault(round(minutes, 1), []).append(t)
+        if not by_minute:
+            continue
+        x = sorted(by_minute)
+        n = len(seeds)
+        ax.plot(x, [np.mean(by_minute[m]) for m in x], "-", color=colors[arm], label=f"{arm} ({n} seed{'' if n == 1 else 's'})")
+        ax.fill_between(x, [min(by_minute[m]) for m in x], [max(by_minute[m]) for m in x], color=colors[arm], alpha=0.2)
+        for m in x:
+            ax.plot([m] * len(by_minute[m]), by_minute[m], "o", ms=3, color=colors[arm])
+    if base_t is not None:
+        ax.axhline(base_t, color="grey", ls="--", lw=1.2, label=f"{base} t_μ {base_t:.2f} s")
+    ax.set_xlabel("driving time of the deployed policy [min]")
+    ax.set_ylabel("deployment t_μ [s]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title)
     return save_figure(fig, path)

@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 
 from pipeline.reporting import aggregate
 from pipeline.reporting.aggregate import Deployment
-from pipeline.reporting.sweep_figures import plot_histograms, plot_training_band, plot_training_curves, plot_violations
+from pipeline.reporting.sweep_figures import plot_histograms, plot_learning, plot_training_band, plot_training_curves, plot_violations
 from pipeline.reporting.tables import fmt, format_table
 from pipeline.runs.config import baseline_config
 from pipeline.runs.directory import Run, find_runs
@@ -222,6 +222,72 @@ def safety_section(runs: list[Run], labels: dict[Path, str], deps: list[Deployme
     return text
 
 
+def _range(x: list[float], digits: int = 2) -> str:
+    """Mean [min–max] of per-seed values."""
+    return f"{sum(x) / len(x):.{digits}f} [{min(x):.{digits}f}–{max(x):.{digits}f}]" if x else "—"
+
+
+def natural(label: str) -> list:
+    """Sort key that orders the numbers in arm labels by value (algo.utd=3.2 before algo.utd=12.8)."""
+    return [float(p) if i % 2 else p for i, p in enumerate(re.split(r"(\d+(?:\.\d+)?)", label))]
+
+
+def learning_section(runs: list[Run], labels: dict[Path, str], deps: list[Deployment], base_of: dict[str, str],
+                     out: Path) -> list[str]:
+    """Where runs deployed their policy along the training (``deploy_at_min``): per condition and arm, the
+    driving time to the first clean training lap under the base's t_μ, the deployment t_μ after each number
+    of minutes of driving, training violations, updates and training wall time; and t_μ over driving time (PNG)."""
+    done = [r for r in runs if r.status == "done" and r.path in labels and r.summary.get("snapshots")]
+    if not done:
+        return []
+    text = ["## Learning over driving time", "",
+            "The policy deployed after some minutes of driving (`deploy_at_min`: the weights the trainer had published "
+            "then, with the curricula of that moment) and after the battery. Per arm: minutes of driving to the first clean "
+            "training lap faster than the base controller's deployment t_μ (mean [min–max] over the seeds that drove one, "
+            "their count in brackets); each deployment's t_μ, mean [min–max] over seeds (capped deployments: their clean "
+            "laps' t_μ, counted); training violations, updates and the wall time of the batteries (without the deployments; runs "
+            "of a sweep that ran side by side shared the cores), means over seeds.", ""]
+    for track, tires in sorted({(r.config["track"]["name"], r.config["tires"]["name"]) for r in done}):
+        here = [r for r in done if (r.config["track"]["name"], r.config["tires"]["name"]) == (track, tires)]
+        arms = sorted({labels[r.path] for r in here}, key=natural)
+        bases = {a: base_of[a].upper() for a in arms}
+        base_t = {}
+        for b in set(bases.values()):
+            group = [d for d in deps if d.label == "baseline" and d.arm == b and (d.track, d.tires) == (track, tires)]
+            base_t[b] = aggregate.combined(group)["t_mean"] if group else None
+        minutes = sorted({round(m, 1) for r in here for m, _ in aggregate.learning_points(r)})
+        shared = next(iter(set(bases.values()))) if len(set(bases.values())) == 1 else None
+        lines = [f"### {track}, {tires} tires", "",
+                 f"| arm | seeds | first clean lap < {shared or 'base'} t_μ [min] | "
+                 + " | ".join(f"t_μ after {m:g} min [s]" for m in minutes)
+                 + " | training violations | updates | training wall [min] |",
+                 "|---|---|---|" + "---|" * len(minutes) + "---|---|---|"]
+        curves: dict[str, dict[int, list[tuple[float, float]]]] = {}
+        for a in arms:
+            mine = [r for r in here if labels[r.path] == a]
+            t_base = base_t[bases[a]]
+            firsts = [f for f in (aggregate.first_lap_under(r, t_base) for r in mine) if f is not None] if t_base else []
+            cells = []
+            for m in minutes:
+                at = [p for r in mine for mm, p in aggregate.learning_points(r) if round(mm, 1) == m]
+                capped = sum(p.get("verdict") == "capped" for p in at)
+                cells.append(_range([p["t_mean"] for p in at if p.get("t_mean") is not None])
+                             + (f", {capped}/{len(at)} capped" if capped else ""))
+            curves[a] = {r.config["seed"]: [(mm, p["t_mean"]) for mm, p in aggregate.learning_points(r)
+                                            if p.get("t_mean") is not None] for r in mine}
+            violations = [sum(e["event"] == "violation" for e in r.events()) for r in mine]
+            updates = [r.summary["train"]["updates"] for r in mine if r.summary.get("train", {}).get("updates")]
+            walls = [w for w in (aggregate.training_wall_min(r) for r in mine) if w is not None]
+            lines.append(f"| {a} | {len(mine)} | {_range(firsts, 1)} ({len(firsts)}) | " + " | ".join(cells) +
+                         f" | {_spread(violations)} | {fmt(sum(updates) / len(updates) if updates else None, 0)} | "
+                         f"{fmt(sum(walls) / len(walls) if walls else None, 1)} |")
+        png = plot_learning(out / f"learning_{_condition(track, tires)}.png", curves,
+                            base_t.get(shared) if shared else None, shared or "",
+                            f"deployment t_μ over driving time, {track}, {tires} tires")
+        text += lines + ["", f"![learning over driving time, {track}, {tires}]({png.name})", ""]
+    return text
+
+
 def report(root: Path, out: Path, window_min: float = 3.0, title: str | None = None) -> str:
     """Write ``out/report.md`` and its figures for the run directories under ``root``; returns the Markdown."""
     root = Path(root)
@@ -247,6 +313,7 @@ def report(root: Path, out: Path, window_min: float = 3.0, title: str | None = N
     if deps:
         text += deployment_section(deps, base_of, out)
     text += safety_section(runs, labels, deps, out)
+    text += learning_section(runs, labels, deps, base_of, out)
     text += training_section(runs, labels, deps, base_of, out, window_min)
     md = "\n".join(text).rstrip() + "\n"
     (out / "report.md").write_text(md)
