@@ -28,6 +28,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable
 
 import torch
 from tensordict import LazyStackedTensorDict, TensorDict, TensorDictBase
@@ -55,6 +56,7 @@ class DropKeys(Transform):
 
 
 STORED_ACTION = "stored_action"  # the env's info: the action a transition stores (rl_env.env.RacingEnv.step)
+STREAM = "stream"  # the env's info in pretraining: which worker's env a transition is from (rl_env.domains)
 
 
 class StoredAction(Transform):
@@ -138,22 +140,54 @@ def make_write_transforms(hdra: Transform | None = None, *, n_steps: int = 3,
     return [hdra, MultiStepTransform(n_steps=n_steps, gamma=gamma, done_keys=["done"])]
 
 
-def make_replay_buffer(size: int, scratch_dir: Path | str, write_transforms: list[Transform],
+def make_replay_buffer(size: int, scratch_dir: Path | str, write_transforms: list[Transform] | None,
                        *, batch_size: int = 256, drop_keys=POLICY_OUTPUT_KEYS,
                        existsok: bool = False) -> ReplayBuffer:
     """Uniform replay buffer over a shared on-disk memmap storage (see module doc).
 
     ``scratch_dir``: e.g. ``run_dir / "buffer"``; the memmap files go to ``scratch_dir/storage``.
     ``existsok=True`` to reuse files already there (see :func:`recover_buffer` for resuming).
+    ``write_transforms=None``: no write steps at all (the writer applies them: :class:`StreamWriter`).
     """
     scratch_dir = Path(scratch_dir).absolute()
     scratch_dir.mkdir(parents=True, exist_ok=True)
     storage = LazyMemmapStorage(int(size), scratch_dir=scratch_dir / "storage", shared_init=True,
                                 existsok=existsok, auto_cleanup=False)
-    steps = ([DropKeys(drop_keys)] if drop_keys else []) + [StoredAction()] + list(write_transforms)
-    rb = ReplayBuffer(storage=storage, sampler=RandomSampler(), transform=WriteChain(*steps),
+    rb = ReplayBuffer(storage=storage, sampler=RandomSampler(),
+                      transform=None if write_transforms is None else make_write_chain(write_transforms, drop_keys),
                       batch_size=batch_size, shared=True)
     return rb
+
+
+def make_write_chain(write_transforms: list[Transform], drop_keys=POLICY_OUTPUT_KEYS) -> WriteChain:
+    """The buffer's write steps: drop the policy outputs, store the executed action, then ``write_transforms``."""
+    return WriteChain(*([DropKeys(drop_keys)] if drop_keys else []), StoredAction(), *write_transforms)
+
+
+class StreamWriter:
+    """Writes batches from several envs into one buffer (made with ``write_transforms=None``), each env's
+    through its own write chain: the chain's hold-back steps (HDRA, n-step) keep state per trajectory
+    stream, so transitions of two envs never meet in one n-step window. The stream is each batch's
+    ``("next", "stream")`` (``collectors.env_factory.make_domain_env``); a batch is one env's frames in order.
+    Written by hand: TorchRL's buffer transforms hold one state, for a single writer."""
+
+    def __init__(self, rb: ReplayBuffer, make_transforms: Callable[[], list[Transform]]):
+        self.rb, self.make_transforms = rb, make_transforms
+        self.chains: dict[int, WriteChain] = {}
+
+    def extend(self, batch: TensorDictBase) -> int:
+        """Write one env's batch; returns the number of transitions that reached the buffer."""
+        batch = batch.reshape(-1)
+        streams = batch.get(("next", STREAM)).unique()
+        if len(streams) != 1:
+            raise ValueError(f"a batch of {len(streams)} streams: StreamWriter takes one env's frames at a time")
+        stream = int(streams[0])
+        chain = self.chains.setdefault(stream, make_write_chain(self.make_transforms()))
+        out = chain.inv(batch.exclude(("next", STREAM), STREAM))
+        if out is None:
+            return 0
+        self.rb.extend(out)
+        return out.numel()
 
 
 def _ensure_attached(rb: ReplayBuffer) -> bool:

@@ -14,7 +14,7 @@ import torch
 from torchrl.data import Unbounded
 from torchrl.envs import GymWrapper, default_info_dict_reader
 
-from collectors.buffer import STORED_ACTION
+from collectors.buffer import STORED_ACTION, STREAM
 from collectors.shared_state import RunDirLock
 from rl_env.env import Curricula
 from rl_env.factory import make_rl_env
@@ -50,6 +50,19 @@ def make_env(counters=None, *, cfg: Mapping[str, Any], seed: int = 0, run_dir: s
     wrapped = GymWrapper(env, device="cpu")
     if env.safety is not None:  # the executed action, for the buffer's StoredAction step
         wrapped.set_info_dict_reader(default_info_dict_reader([STORED_ACTION], spec=[Unbounded((2,), dtype=torch.float32)]))
+    return wrapped
+
+
+def make_domain_env(*, cfg: Mapping[str, Any], tracks: list[dict], ranges: Mapping[str, Any], episode_s: float,
+                    seed: int, stream: int):
+    """TorchRL env for pretraining (a collector worker's): ``rl_env.domains.DomainRandomisedEnv`` under
+    ``GymWrapper``, its ``stream`` number in every transition (``("next", "stream")``)."""
+    from rl_env.domains import DomainRandomisedEnv, DomainRanges
+
+    torch.set_num_threads(1)
+    env = DomainRandomisedEnv(cfg, tracks, DomainRanges.from_mapping(ranges), episode_s, seed=seed, stream=stream)
+    wrapped = GymWrapper(env, device="cpu")
+    wrapped.set_info_dict_reader(default_info_dict_reader([STREAM], spec=[Unbounded((), dtype=torch.int64)]))
     return wrapped
 
 

@@ -18,8 +18,7 @@ from hydra import compose, initialize_config_dir
 
 from pipeline.evaluate import evaluate_config
 from pipeline.reporting.tables import format_table
-from pipeline.runs.config import generated_track
-from rl_env.factory import CONF_DIR
+from rl_env.factory import CONF_DIR, generated_track
 
 CONDITIONS = (("c_track", "turbo"), ("c_track", "tpu"), ("y_track", "turbo"))
 

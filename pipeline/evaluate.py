@@ -2,6 +2,7 @@
 
     python -m pipeline.evaluate controller=map track=c_track tires=turbo [reference=<run dir>]
     python -m pipeline.evaluate policy=<training run dir> track=y_track tires=tpu   # a trained policy, zero-shot
+    python -m pipeline.evaluate policy=pretrained/map_turbo.pt track=y_track        # a pretrained one
 
 Violations do not end the run: the controller drives back to the raceline and goes on; a run
 that reaches ``max_laps`` flying laps without 20 clean ones ends with the verdict "capped".
@@ -18,7 +19,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from envs.world import ConfigError
-from pipeline.learner.checkpoint import CHECKPOINT_NAME, previous
+from pipeline.learner.checkpoint import CHECKPOINT_NAME, previous, read_checkpoint
 from pipeline.reporting.tables import format_table
 from pipeline.runs.config import policy_name
 from pipeline.runs.errors import INPUT_ERRORS, input_error, remove_unused_run_dir
@@ -28,22 +29,27 @@ from pipeline.runs.runner import deploy_trained
 from rl_env.factory import make_world
 
 
-def policy_run(policy: str) -> tuple[Path, Path]:
-    """The training run directory and the checkpoint of ``policy=`` (a run directory or its checkpoint file)."""
+def policy_run(policy: str) -> tuple[Path, Path, dict]:
+    """The run directory, the checkpoint and the run's config of ``policy=``: a training or pretraining run
+    directory, its checkpoint file, or a pretrained checkpoint exported on its own (``pretrain.export``: its
+    config in its provenance)."""
     path = Path(policy).absolute()
+    if path.is_file():
+        exported = read_checkpoint(path).get("provenance")
+        if exported is not None:
+            return path.parent, path, exported["config"]
     run = path.parents[1] if path.is_file() else path
     ckpt = path if path.is_file() else run / "learner" / CHECKPOINT_NAME
     if not (run / "config.yaml").is_file() or not (ckpt.is_file() or previous(ckpt).is_file()):
         raise ValueError(f"policy={policy}: not a training run directory with a checkpoint "
-                         "(<run>/config.yaml and <run>/learner/checkpoint.pt)")
-    return run, ckpt
+                         "(<run>/config.yaml and <run>/learner/checkpoint.pt), nor an exported pretrained checkpoint")
+    return run, ckpt, OmegaConf.to_container(OmegaConf.load(run / "config.yaml"), resolve=True)
 
 
 def evaluate_policy(cfg: DictConfig, run_dir: Path) -> dict:
     """The trained policy of ``cfg.policy`` through the protocol on this config's track, tires and car: the
     run's own base controller, observation and safety settings, its curricula frozen at their end-of-training values."""
-    run, ckpt = policy_run(cfg.policy)
-    trained = OmegaConf.to_container(OmegaConf.load(run / "config.yaml"), resolve=True)
+    run, ckpt, trained = policy_run(cfg.policy)
     here = OmegaConf.to_container(cfg, resolve=True)
     c = {**trained, "track": here["track"], "tires": here["tires"], "env": here["env"], "seed": here["seed"],
          "deploy_cfg": {**trained["deploy_cfg"], "clean_laps": cfg.clean_laps, "max_laps": cfg.max_laps,

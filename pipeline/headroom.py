@@ -15,7 +15,7 @@ from envs.sim import load_tires
 from envs.tracks.raceline import VelocityLimits, velocity_profile
 from envs.tracks.track import Track
 from envs.world import make_track
-from pipeline.runs.config import generated_track, group_config
+from rl_env.factory import generated_track, group_config
 
 
 def headroom(track: Track, a_lat_max: float, margin: float, v_max: float) -> dict:

@@ -22,9 +22,8 @@ from controllers import make_controller
 from envs.sim import SimCar, SimEffects, VehicleParams, load_tires
 from envs.tracks import load_track
 from envs.world import make_track
-from pipeline.runs.config import generated_track
 from pipeline.runs.protocol import drive
-from rl_env.factory import CONF_DIR
+from rl_env.factory import CONF_DIR, generated_track
 
 
 def _value(text: str):

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
+from omegaconf import OmegaConf
+
 import controllers
 from controllers.base import Controller
 from envs.car import Car
@@ -30,6 +32,27 @@ E2E_CONTROLLER = "none"  # controller=none: no base controller, end-to-end learn
 def config_options(group: str) -> list[str]:
     """The built-in options of a config group (``conf/<group>/*.yaml``)."""
     return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+
+
+def group_config(group: str, name: str) -> dict:
+    """A built-in option of a config group (``conf/<group>/<name>.yaml``) as a plain dict."""
+    path = CONF_DIR / group / f"{name}.yaml"
+    if not path.is_file():
+        raise ValueError(f"{group}={name!r} is not a built-in option; choose one of {config_options(group)}")
+    return OmegaConf.to_container(OmegaConf.load(path), resolve=True)  # type: ignore[return-value]
+
+
+def generated_track(spec: str) -> dict:
+    """The track config of the generated circuit ``"SEED:LENGTH"``, as ``track=generated track.seed=SEED
+    track.length=LENGTH`` composes it (its name from ``conf/track/generated.yaml``)."""
+    seed, _, length = spec.partition(":")
+    try:
+        seed_n, length_m = int(seed), float(length)
+    except ValueError:
+        raise ValueError(f"{spec!r}: expected SEED:LENGTH, e.g. 11:250") from None
+    node = OmegaConf.load(CONF_DIR / "track" / "generated.yaml")
+    node.seed, node.length = seed_n, int(length_m) if length_m.is_integer() else length_m
+    return OmegaConf.to_container(node, resolve=True)  # type: ignore[return-value]
 
 
 def is_e2e(cfg: Mapping) -> bool:
@@ -78,13 +101,17 @@ class World:
     controller: Controller | None
 
 
-def make_world(cfg: Mapping, seed: int = 0, controller: Mapping | None = None) -> World:
+def make_world(cfg: Mapping, seed: int = 0, controller: Mapping | None = None, track: Track | None = None,
+               car: Mapping | None = None) -> World:
     """tires -> track -> car -> controller from a config with ``tires``, ``track``, ``env`` and
-    ``controller`` nodes (``controller`` replaces the config's own)."""
+    ``controller`` nodes (``controller`` replaces the config's own). ``track``: one built before (the same
+    config's). ``car``: the car's own physics where it differs from what the planner and the controllers know
+    (``{"env": ..., "tires": TireParams}``: domain randomisation, ``rl_env.domains``)."""
     c = plain(cfg)
     tires = make_tires(c["tires"])
-    track = make_track(c["track"], tires)
-    car = make_car(c["env"], track, tires, seed=seed, realtime=bool(c.get("realtime", False)))
+    track = track or make_track(c["track"], tires)
+    car_env, car_tires = (car["env"], car["tires"]) if car is not None else (c["env"], tires)
+    car = make_car(car_env, track, car_tires, seed=seed, realtime=bool(c.get("realtime", False)))
     vehicle = make_vehicle(c["env"])
     ctrl = plain(controller) if controller is not None else c["controller"]
     base = None if ctrl["name"] == E2E_CONTROLLER else make_controller(ctrl, track, vehicle, tires)
@@ -159,12 +186,14 @@ def make_safety_filter(cfg: Mapping, s: SafetyConfig, world: World, recovery: Co
 
 
 def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=None, curricula: Curricula | None = None,
-                curricula_file: Path | None = None, budget_s: float | None = None, frozen: bool = False) -> RacingEnv:
+                curricula_file: Path | None = None, budget_s: float | None = None, frozen: bool = False,
+                world: World | None = None) -> RacingEnv:
     """The racing RL env of a full train/evaluate config: car, track, base and recovery controllers;
-    ``frozen`` for a deployment (curricula fixed at their end-of-training values)."""
+    ``frozen`` for a deployment (curricula fixed at their end-of-training values); ``world``: one built
+    before from the same config (:func:`make_world`)."""
     c = plain(cfg)
     check_residual_base(c)
-    world = make_world(c, seed=seed)
+    world = world or make_world(c, seed=seed)
     recovery = make_recovery(c, world.controller, world.track, world.vehicle, world.tires)
     rl, mode = rl_config(c), safety_mode(c)
     s = safety_config(c) if mode == "model" else None

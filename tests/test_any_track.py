@@ -12,8 +12,8 @@ import pytest
 from controllers import make_controller
 from envs.sim import SimCar, SimEffects, VehicleParams, load_tires
 from envs.world import make_track
-from pipeline.runs.config import generated_track, group_config
 from pipeline.runs.protocol import drive
+from rl_env.factory import generated_track, group_config
 
 VEH = VehicleParams()
 TURBO = load_tires("turbo")

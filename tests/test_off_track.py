@@ -12,7 +12,7 @@ from controllers import make_controller
 from envs.monitor import RaceMonitor
 from envs.sim import SimCar, SimEffects, VehicleParams, load_tires
 from envs.world import make_track
-from pipeline.runs.config import generated_track, group_config
+from rl_env.factory import generated_track, group_config
 from tests.test_rl_env import composed_env, recovery_time
 
 VEH = VehicleParams()

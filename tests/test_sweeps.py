@@ -17,9 +17,8 @@ from hydra.utils import instantiate
 
 import pipeline.train  # noqa: F401  (registers the ${parallel_runs:} resolver of the local launcher)
 from pipeline.reporting.sweep_report import report
-from pipeline.runs.config import group_config
 from pipeline.runs.stages import Battery, Deployment, plan
-from rl_env.factory import CONF_DIR
+from rl_env.factory import CONF_DIR, group_config
 
 # a few seconds of driving, and deployments cut short: one clean flying lap
 TINY = ["minutes=0.2", "sac.warmup_frames=32", "sac.batch_size=32", "deploy_cfg.clean_laps=1", "deploy_cfg.max_laps=2"]

@@ -96,8 +96,7 @@ def test_track_generated_is_one_override():
     """``track=generated track.seed=N track.length=L``: the circuit of that seed and length, named after both."""
     from envs.sim import load_tires
     from envs.world import make_track
-    from pipeline.runs.config import generated_track
-    from rl_env.factory import default_config
+    from rl_env.factory import default_config, generated_track
 
     cfg = default_config(["track=generated", "track.seed=1", "track.length=60"])
     assert generated_track("1:60") == cfg["track"]  # what pipeline.tune/baselines/headroom --generated 1:60 build

@@ -20,13 +20,13 @@ from losses.networks import make_actor_critic
 from pipeline.learner import LearnerConfig, load_checkpoint, run_async, run_sync
 from pipeline.learner.checkpoint import previous
 from pipeline.runs import stages
-from pipeline.runs.config import baseline_config, group_config, on_track, policy_name
+from pipeline.runs.config import baseline_config, on_track, policy_name
 from pipeline.runs.directory import FAILURE, SUMMARY, read_events, read_json, write_json
 from pipeline.runs.figures import LapProfile
 from pipeline.runs.progress import TrainingMonitor
 from pipeline.runs.protocol import deploy_policy, deterministic_policy, run_protocol, write_run
 from pipeline.runs.snapshots import PolicySnapshots, snapshot_dir, snapshot_path
-from rl_env.factory import make_rl_env, make_world, rl_config, safety_mode
+from rl_env.factory import group_config, make_rl_env, make_world, rl_config, safety_mode
 
 log = logging.getLogger("pipeline.train")  # the run's log lines keep the entry point's name
 

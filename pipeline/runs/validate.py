@@ -10,6 +10,7 @@ that a bad track, raceline, tire or vehicle file fails here with its own named e
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -22,6 +23,7 @@ from losses.networks import ACTIVATIONS
 from losses.updater import MODES
 from pipeline.learner.checkpoint import check_networks
 from pipeline.learner.config import AlgoConfig, LearnerConfig
+from rl_env.domains import DomainRanges
 from rl_env.factory import (
     E2E_CONTROLLER,
     check_filterable,
@@ -257,3 +259,35 @@ def validate_train_config(cfg: dict) -> None:
     check_deploy(cfg)
     check_init_from(cfg)
     check_world(cfg)
+
+
+def check_pretrain(cfg: Mapping) -> None:
+    """``pretrain``: counts, the track pool and the randomisation ranges (one line each)."""
+    for key, rule in (("env_steps", "env steps in all"), ("workers", "collector processes"),
+                      ("frames_per_batch", "frames per worker batch"), ("checkpoint_every_steps", "env steps")):
+        number(cfg, f"pretrain.{key}", lambda v: v >= 1, f">= 1 ({rule})", integer=True)
+    number(cfg, "pretrain.utd", lambda v: v > 0, "> 0 (updates per env step)")
+    number(cfg, "pretrain.episode_s", lambda v: v > 0, "> 0 (s of driving per episode)")
+    number(cfg, "pretrain.tracks.generated", lambda v: v >= 0, ">= 0 (generated circuits)", integer=True)
+    number(cfg, "pretrain.tracks.seed", lambda v: v >= 0, ">= 0", integer=True)
+    pair(cfg, "pretrain.tracks.lengths", "min, max m")
+    lo, hi = get(cfg, "pretrain.tracks.lengths")
+    if not 20.0 <= lo <= hi <= 2000.0:
+        raise bad("pretrain.tracks.lengths", [lo, hi], "must be within [20, 2000] m")
+    builtin = get(cfg, "pretrain.tracks.builtin")
+    if not isinstance(builtin, list) or any(t not in BUILTIN_TRACKS for t in builtin):
+        raise bad("pretrain.tracks.builtin", builtin, f"must be a list of built-in tracks ({', '.join(BUILTIN_TRACKS)})")
+    if get(cfg, "pretrain.tracks.generated") == 0 and not builtin:
+        raise bad("pretrain.tracks.generated", 0, "needs > 0 with no pretrain.tracks.builtin: there is no track to train on")
+    for key in dataclasses.fields(DomainRanges):
+        pair(cfg, f"pretrain.randomise.{key.name}", "low, high")
+    DomainRanges.from_mapping(get(cfg, "pretrain.randomise"))
+    address = get(cfg, "pretrain.ray.address")
+    if address is not None and not isinstance(address, str):
+        raise bad("pretrain.ray.address", address, 'must be null, "local", "auto" or a ray:// address')
+
+
+def validate_pretrain_config(cfg: dict) -> None:
+    """A pretrain config: its train part as :func:`validate_train_config` checks it, and ``pretrain``."""
+    validate_train_config(cfg)
+    check_pretrain(cfg)
