@@ -27,6 +27,7 @@ import torch
 from torchrl.collectors import Collector, MultiAsyncCollector
 from torchrl.envs import ExplorationType
 
+from collectors.acting import stop_collector
 from collectors.env_factory import make_domain_env
 from envs.world import ConfigError
 
@@ -56,9 +57,28 @@ def make_parallel_collector(env_kwargs: list[dict], policy: torch.nn.Module, fra
         from torchrl.collectors.distributed import RayCollector
     except ImportError:
         raise ConfigError(f"pretrain.ray.address={ray['address']}: Ray is not installed; {RAY_INSTALL}") from None
-    return RayCollector(env_fns, policy, frames_per_batch=frames_per_batch, total_frames=-1,
+    started_here = ray["address"] == "local"
+    collector = RayCollector(env_fns, policy, frames_per_batch=frames_per_batch, total_frames=-1,
                         collector_class=Collector,
-                        collector_kwargs={"init_random_frames": init_random_frames, "num_threads": 1},
+                        collector_kwargs={"init_random_frames": init_random_frames},
                         exploration_type=ExplorationType.RANDOM, num_collectors=len(env_fns), sync=False,
                         ray_init_config=ray_init_config(ray["address"], ray.get("num_cpus")),
                         remote_configs={"num_cpus": 1, "memory": 2 * 1024**3})
+    collector._started_ray_here = started_here  # close_parallel_collector shuts that instance down again
+    return collector
+
+
+def close_parallel_collector(collector) -> None:
+    """Stop the workers whatever state they are in (a failed worker must not keep this process alive): the
+    local ones shut down or killed (``collectors.acting.stop_collector``); Ray's actors stopped, and a Ray
+    instance this process started (``"local"``) shut down with them (a cluster's stays up)."""
+    if isinstance(collector, MultiAsyncCollector):
+        stop_collector(collector)
+        return
+    import ray
+
+    try:
+        collector.shutdown(timeout=5.0, shutdown_ray=getattr(collector, "_started_ray_here", False))
+    finally:
+        if getattr(collector, "_started_ray_here", False) and ray.is_initialized():
+            ray.shutdown()

@@ -24,9 +24,8 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from collectors.acting import stop_collector
 from collectors.buffer import StreamWriter, buffer_ready, make_replay_buffer, make_write_transforms, recover_buffer
-from collectors.parallel import make_parallel_collector
+from collectors.parallel import close_parallel_collector, make_parallel_collector
 from collectors.transforms import HDRA
 from losses.updater import SACUpdater
 from pipeline.learner.checkpoint import CHECKPOINT_NAME, load_checkpoint, read_checkpoint, save_checkpoint
@@ -163,7 +162,7 @@ def pretrain(cfg: dict, run_dir: Path, resume: bool = False) -> dict:
                 done = True
                 break
     finally:
-        stop_collector(collector)  # shut down, or killed: a worker that failed must not keep this process alive
+        close_parallel_collector(collector)  # a worker that failed must not keep this process alive
         metrics.close()
         checkpoint()  # also on Ctrl-C or an error: resume=<run dir> goes on from here
     final = record()
