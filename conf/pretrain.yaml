@@ -8,6 +8,7 @@ defaults:
 
 pretrain:
   env_steps: 1000000      # RL steps in all (at 10 Hz: ~28 h of driving)
+  max_wall_min: null      # or stop after this many minutes of wall time (over resumes), whichever comes first
   utd: 0.5                # updates per env step: the simulator gives far more data than the learner can use
   workers: 2              # collector processes, each its own simulator
   frames_per_batch: 200   # per worker and batch: the learner updates and publishes weights after each batch

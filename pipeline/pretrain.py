@@ -36,7 +36,8 @@ log = logging.getLogger("pipeline.pretrain")
 
 def open_pretraining(cfg: DictConfig, run_dir: Path) -> tuple[Path, dict, bool]:
     """The run directory, its plain config and whether it resumes: a fresh run saves its config; ``resume=<dir>``
-    goes on with that run's config, to the command line's ``pretrain.env_steps``."""
+    goes on with that run's config, to the command line's ``pretrain.env_steps`` and ``max_wall_min``, exported
+    to its ``pretrain.export``."""
     if not cfg.resume:
         plain = OmegaConf.to_container(cfg, resolve=True)
         validate_pretrain_config(plain)
@@ -48,6 +49,7 @@ def open_pretraining(cfg: DictConfig, run_dir: Path) -> tuple[Path, dict, bool]:
     saved = OmegaConf.to_container(OmegaConf.load(resumed / "config.yaml"), resolve=True)
     saved["pretrain"]["env_steps"] = cfg.pretrain.env_steps
     saved["pretrain"]["export"] = cfg.pretrain.export
+    saved["pretrain"]["max_wall_min"] = cfg.pretrain.max_wall_min
     validate_pretrain_config(saved)
     return resumed, saved, True
 

@@ -83,7 +83,8 @@ def export(path: Path, checkpoint: Path, record: dict) -> None:
 
 
 def pretrain(cfg: dict, run_dir: Path, resume: bool = False) -> dict:
-    """Pretrain until ``pretrain.env_steps`` env steps (in all, over resumes); returns the provenance record."""
+    """Pretrain until ``pretrain.env_steps`` env steps or ``pretrain.max_wall_min`` of wall time (in all, over
+    resumes); returns the provenance record."""
     p = cfg["pretrain"]
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)  # as the on-board trainer: Adam's denormals (pipeline.learner.trainer)
@@ -158,7 +159,8 @@ def pretrain(cfg: dict, run_dir: Path, resume: bool = False) -> dict:
             if counters.env_steps >= next_ckpt:
                 checkpoint()
                 next_ckpt = counters.env_steps + p["checkpoint_every_steps"]
-            if counters.env_steps >= p["env_steps"]:
+            wall_min = (wall_before + time.monotonic() - t0) / 60.0
+            if counters.env_steps >= p["env_steps"] or (p["max_wall_min"] is not None and wall_min >= p["max_wall_min"]):
                 done = True
                 break
     finally:

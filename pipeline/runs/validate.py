@@ -267,6 +267,7 @@ def check_pretrain(cfg: Mapping) -> None:
                       ("frames_per_batch", "frames per worker batch"), ("checkpoint_every_steps", "env steps")):
         number(cfg, f"pretrain.{key}", lambda v: v >= 1, f">= 1 ({rule})", integer=True)
     number(cfg, "pretrain.utd", lambda v: v > 0, "> 0 (updates per env step)")
+    number(cfg, "pretrain.max_wall_min", lambda v: v > 0, "> 0 (minutes of wall time) or null", optional=True)
     number(cfg, "pretrain.episode_s", lambda v: v > 0, "> 0 (s of driving per episode)")
     number(cfg, "pretrain.tracks.generated", lambda v: v >= 0, ">= 0 (generated circuits)", integer=True)
     number(cfg, "pretrain.tracks.seed", lambda v: v >= 0, ">= 0", integer=True)
