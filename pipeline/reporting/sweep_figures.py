@@ -131,9 +131,9 @@ def plot_learning(path: Path, arms: dict[str, dict[int, Curve]], base_t: float |
     """Deployment t_μ against the minutes of driving the deployed policy had had: per arm the mean over its
     seeds (line) with their min-max (shaded) and each seed's value (dots); the base controller's t_μ dashed.
     ``arms[arm][seed]`` = [(minutes, t_μ)]; a deployment without clean laps has no point."""
-    colors = _colors(sorted(arms))
+    colors = _colors(list(arms))  # in the caller's order (the table's)
     fig, ax = plt.subplots(figsize=(8, 4.5))
-    for arm, seeds in sorted(arms.items()):
+    for arm, seeds in arms.items():
         by_minute: dict[float, list[float]] = {}
         for points in seeds.values():
             for minutes, t in points:
