@@ -347,8 +347,15 @@ def test_evaluate_refuses_a_policy_that_is_not_a_training_run_in_one_line(tmp_pa
                          cwd=REPO, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr[-3000:]
     assert out.stderr.strip().splitlines() == [f"pipeline.evaluate: policy={tmp_path}: not a training run directory with "
-                                               "a checkpoint (<run>/config.yaml and <run>/learner/checkpoint.pt)"]
+                                               "a checkpoint (<run>/config.yaml and <run>/learner/checkpoint.pt), nor an "
+                                               "exported pretrained checkpoint"]
     assert not run_dir.exists()
+    notes = tmp_path / "policy.pt"
+    notes.write_text("not a checkpoint")
+    out = subprocess.run([sys.executable, "-m", "pipeline.evaluate", f"policy={notes}", f"hydra.run.dir={run_dir}"],
+                         cwd=REPO, capture_output=True, text=True, timeout=60)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(lines) == 1 and lines[0].startswith(f"pipeline.evaluate: no readable checkpoint in {tmp_path}")
 
 
 def test_evaluate_refuses_deploy_safety_without_a_policy_in_one_line(tmp_path):
