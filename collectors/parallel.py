@@ -42,14 +42,15 @@ def ray_init_config(address: str, num_cpus: int | None) -> dict[str, Any]:
     return {"address": address, "log_to_driver": False}
 
 
-def make_parallel_collector(env_kwargs: list[dict], policy: torch.nn.Module, frames_per_batch: int, *,
-                            init_random_frames: int = 0, ray: Mapping[str, Any] | None = None):
+def make_parallel_collector(env_kwargs: list[dict], policy: torch.nn.Module, frames_per_batch: int, total_frames: int,
+                            *, init_random_frames: int = 0, ray: Mapping[str, Any] | None = None):
     """One collector worker per entry of ``env_kwargs`` (the keyword arguments of its ``make_domain_env``),
-    each yielding batches of ``frames_per_batch`` frames of its own env; see the module docstring."""
+    each yielding batches of ``frames_per_batch`` frames of its own env, ``total_frames`` in all (RayCollector
+    ends at once with TorchRL's "no limit", -1); see the module docstring."""
     policy = copy.deepcopy(policy)  # the learner's module is never shared with the workers
     env_fns = [partial(make_domain_env, **kw) for kw in env_kwargs]
     if ray is None or ray.get("address") is None:
-        return MultiAsyncCollector(env_fns, policy, frames_per_batch=frames_per_batch, total_frames=-1,
+        return MultiAsyncCollector(env_fns, policy, frames_per_batch=frames_per_batch, total_frames=total_frames,
                                    init_random_frames=init_random_frames, exploration_type=ExplorationType.RANDOM,
                                    num_threads=1, num_sub_threads=1, auto_register_policy_transforms=False)
     try:
@@ -58,7 +59,7 @@ def make_parallel_collector(env_kwargs: list[dict], policy: torch.nn.Module, fra
     except ImportError:
         raise ConfigError(f"pretrain.ray.address={ray['address']}: Ray is not installed; {RAY_INSTALL}") from None
     started_here = ray["address"] == "local"
-    collector = RayCollector(env_fns, policy, frames_per_batch=frames_per_batch, total_frames=-1,
+    collector = RayCollector(env_fns, policy, frames_per_batch=frames_per_batch, total_frames=total_frames,
                         collector_class=Collector,
                         collector_kwargs={"init_random_frames": init_random_frames},
                         exploration_type=ExplorationType.RANDOM, num_collectors=len(env_fns), sync=False,

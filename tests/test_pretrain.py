@@ -84,7 +84,7 @@ def test_a_ray_address_without_ray_is_one_line_with_the_install_command(monkeypa
 
     monkeypatch.setitem(sys.modules, "ray", None)  # as if the [distributed] extra were not installed
     with pytest.raises(ConfigError, match=r"Ray is not installed; pip install -e \.\[distributed\]"):
-        make_parallel_collector([], torch.nn.Linear(1, 1), 10, ray={"address": "auto"})
+        make_parallel_collector([], torch.nn.Linear(1, 1), 10, 100, ray={"address": "auto"})
 
 
 @pytest.mark.parametrize("overrides, message", [

@@ -110,7 +110,9 @@ def pretrain(cfg: dict, run_dir: Path, resume: bool = False) -> dict:
     env_kwargs = [{"cfg": cfg, "tracks": tracks, "ranges": p["randomise"], "episode_s": p["episode_s"],
                    "seed": 7919 * cfg["seed"] + 104729 * i + counters.env_steps, "stream": i} for i in range(p["workers"])]
     warmup = max(lcfg.sac.warmup_frames, lcfg.sac.batch_size)
-    collector = make_parallel_collector(env_kwargs, actor, p["frames_per_batch"],
+    left = max(p["env_steps"] - counters.env_steps, 0)  # a budget rounded up to whole batches of every worker
+    batches = -(-left // (p["frames_per_batch"] * p["workers"])) * p["workers"]
+    collector = make_parallel_collector(env_kwargs, actor, p["frames_per_batch"], batches * p["frames_per_batch"],
                                         init_random_frames=0 if resume else warmup, ray=p["ray"])
     kind = type(collector).__name__
     sample = make_sampler(rb, lcfg)
@@ -163,6 +165,10 @@ def pretrain(cfg: dict, run_dir: Path, resume: bool = False) -> dict:
             if counters.env_steps >= p["env_steps"] or (p["max_wall_min"] is not None and wall_min >= p["max_wall_min"]):
                 done = True
                 break
+        else:
+            if counters.env_steps < p["env_steps"]:  # no silent success: the workers stopped delivering
+                raise RuntimeError(f"the {kind} stopped after {counters.env_steps} of {p['env_steps']} env steps")
+            done = True
     finally:
         close_parallel_collector(collector)  # a worker that failed must not keep this process alive
         metrics.close()
