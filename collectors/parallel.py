@@ -8,8 +8,8 @@
 * ``ray=None`` (the default): ``MultiAsyncCollector``, one process per worker on this machine. Each
   worker runs at most one batch ahead of the learner, which holds the updates-per-step ratio without
   any other back-pressure. Plain multiprocessing is the default because it needs nothing else
-  installed, starts in seconds and uses no network; a local Ray instance gives the same throughput
-  on one machine (``benchmarks/pretrain.py``) after a slower start.
+  installed, starts in seconds, uses no network and, on one machine, collected 2.3x what a local Ray
+  instance did (``benchmarks/pretrain.py``, BENCHMARKS.md).
 * ``ray={"address": ...}``: TorchRL's ``RayCollector`` with one ``Collector`` per worker as Ray
   actors, on the cluster at ``address`` (``"auto"``, ``"ray://host:10001"``) or, with ``"local"``, on
   a Ray instance started here and pinned to 127.0.0.1. Ray is an optional extra:
