@@ -40,6 +40,7 @@ from envs.tracks.track import Track
 from rl_env.safety import SafetyConfig, SafetyFilter
 
 # Normalisation of o_car: physical scale of each quantity (a value of 1 = this much).
+CURRICULA_SAVE_STEPS = 50  # env steps between writes of the curricula file (with the driving time), besides laps and terminals
 OBS_SCALES = {"v_x": 10.0, "v_y": 2.0, "yaw_rate": 5.0, "d": 1.0, "dpsi": math.pi / 2,
               "steer_base": MAX_STEER, "speed_base": MAX_SPEED}
 
@@ -417,7 +418,7 @@ class RacingEnv(gym.Env):
         self._needs_recovery = terminated or self._faulted
         over_budget = self.budget_s is not None and self.curricula.driven_s >= self.budget_s
         truncated = over_budget or self._faulted
-        if self.curricula_file and not self.frozen and (truncated or self.env_steps % 50 == 0):
+        if self.curricula_file and not self.frozen and (truncated or self.env_steps % CURRICULA_SAVE_STEPS == 0):
             cur.save(self.curricula_file)
         if over_budget and self.gate is not None:
             self.gate.request_stop()

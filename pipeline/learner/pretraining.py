@@ -27,12 +27,13 @@ from tensordict import TensorDict
 from collectors.buffer import StreamWriter, buffer_ready, make_replay_buffer, make_write_transforms, recover_buffer
 from collectors.parallel import close_parallel_collector, make_parallel_collector
 from collectors.transforms import HDRA
+from envs.tracks import BUILTIN_TRACKS
 from losses.updater import SACUpdater
 from pipeline.learner.checkpoint import CHECKPOINT_NAME, load_checkpoint, read_checkpoint, save_checkpoint
 from pipeline.learner.config import LearnerConfig
 from pipeline.learner.trainer import MetricsCSV, build_learner, make_sampler
 from rl_env.domains import track_pool
-from rl_env.factory import config_options, rl_config
+from rl_env.factory import rl_config
 
 log = logging.getLogger("pipeline.pretrain")
 PROVENANCE = "provenance.json"
@@ -65,8 +66,7 @@ def provenance(cfg: dict, tracks: list[dict], counters: Counters, wall_s: float,
     """What made a pretrained checkpoint: command, commit, config, tracks, ranges, env steps, wall time."""
     trained = [t["name"] for t in tracks]
     return {"command": " ".join(["python -m pipeline.pretrain", *sys.argv[1:]]), "commit": commit(), "config": cfg,
-            "tracks": trained, "held_out": [t for t in config_options("track") if t in ("c_track", "y_track")
-                                             and t not in trained],
+            "tracks": trained, "held_out": [t for t in BUILTIN_TRACKS if t not in trained],
             "randomise": cfg["pretrain"]["randomise"], "env_steps": counters.env_steps, "updates": counters.updates,
             "wall_s": wall_s, "workers": cfg["pretrain"]["workers"], "collector": collector, "finished": done,
             "written": time.time()}

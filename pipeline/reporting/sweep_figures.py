@@ -22,6 +22,16 @@ def _colors(names: list[str]) -> dict[str, tuple]:
     return {n: cmap(i % 10) for i, n in enumerate(names)}
 
 
+def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, **legend) -> Path:
+    """A one-axes figure's labels, grid, legend (``legend``: its options) and title, saved as ``path``."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(**legend)
+    ax.set_title(title)
+    return save_figure(fig, path)
+
+
 def plot_training_curves(path: Path, curves: dict[tuple[str, int, str], Curve], best_laps: dict[str, float],
                          base_of: dict[str, str], title: str) -> Path:
     """One line per run, keyed (arm, seed, run); each baseline's best deployment lap as a dashed line
@@ -39,12 +49,8 @@ def plot_training_curves(path: Path, curves: dict[tuple[str, int, str], Curve], 
     for base, t in sorted(best_laps.items()):
         arm = f"RL-{base}" if f"RL-{base}" in arms else next((a for a in arms if base_of.get(a) == base), None)
         ax.axhline(t, color=colors[arm] if arm else "grey", ls="--", lw=1.2, alpha=0.8, label=f"{base} best lap {t:.2f} s")
-    ax.set_xlabel("driving time [min] (the car's wall clock)")
-    ax.set_ylabel("clean lap time [s]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
-    ax.set_title(title)
-    return save_figure(fig, path)
+    return _finish(fig, ax, path, "driving time [min] (the car's wall clock)", "clean lap time [s]", title,
+                   fontsize=7, ncol=2)
 
 
 def band(curves: list[Curve], step_min: float = 0.5) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -76,12 +82,7 @@ def plot_training_band(path: Path, arms: dict[str, list[Curve]], title: str) -> 
         if len(x):
             ax.plot(x, mean, color=colors[arm], label=f"{arm} ({len(curves)} seeds)")
             ax.fill_between(x, lo, hi, color=colors[arm], alpha=0.2)
-    ax.set_xlabel("driving time [min]")
-    ax.set_ylabel("clean lap time [s]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title)
-    return save_figure(fig, path)
+    return _finish(fig, ax, path, "driving time [min]", "clean lap time [s]", title, fontsize=8)
 
 
 def plot_histograms(path: Path, panels: list[tuple[str, dict[int, list[float]], tuple[str, list[float]] | None]],
@@ -148,9 +149,4 @@ def plot_learning(path: Path, arms: dict[str, dict[int, Curve]], base_t: float |
             ax.plot([m] * len(by_minute[m]), by_minute[m], "o", ms=3, color=colors[arm])
     if base_t is not None:
         ax.axhline(base_t, color="grey", ls="--", lw=1.2, label=f"{base} t_μ {base_t:.2f} s")
-    ax.set_xlabel("driving time of the deployed policy [min]")
-    ax.set_ylabel("deployment t_μ [s]")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title)
-    return save_figure(fig, path)
+    return _finish(fig, ax, path, "driving time of the deployed policy [min]", "deployment t_μ [s]", title, fontsize=8)

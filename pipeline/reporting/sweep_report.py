@@ -255,7 +255,8 @@ def learning_section(runs: list[Run], labels: dict[Path, str], deps: list[Deploy
         for b in set(bases.values()):
             group = [d for d in deps if d.label == "baseline" and d.arm == b and (d.track, d.tires) == (track, tires)]
             base_t[b] = aggregate.combined(group)["t_mean"] if group else None
-        minutes = sorted({round(m, 1) for r in here for m, _ in aggregate.learning_points(r)})
+        points = {r.path: aggregate.learning_points(r) for r in here}
+        minutes = sorted({round(m, 1) for r in here for m, _ in points[r.path]})
         shared = next(iter(set(bases.values()))) if len(set(bases.values())) == 1 else None
         lines = [f"### {track}, {tires} tires", "",
                  f"| arm | seeds | first clean lap < {shared or 'base'} t_μ [min] | "
@@ -269,12 +270,12 @@ def learning_section(runs: list[Run], labels: dict[Path, str], deps: list[Deploy
             firsts = [f for f in (aggregate.first_lap_under(r, t_base) for r in mine) if f is not None] if t_base else []
             cells = []
             for m in minutes:
-                at = [p for r in mine for mm, p in aggregate.learning_points(r) if round(mm, 1) == m]
+                at = [p for r in mine for mm, p in points[r.path] if round(mm, 1) == m]
                 capped = sum(p.get("verdict") == "capped" for p in at)
                 cells.append(_range([p["t_mean"] for p in at if p.get("t_mean") is not None])
                              + (f", {capped}/{len(at)} capped" if capped else ""))
-            curves[a] = {r.config["seed"]: [(mm, p["t_mean"]) for mm, p in aggregate.learning_points(r)
-                                            if p.get("t_mean") is not None] for r in mine}
+            curves[a] = {r.config["seed"]: [(mm, p["t_mean"]) for mm, p in points[r.path] if p.get("t_mean") is not None]
+                         for r in mine}
             violations = [sum(e["event"] == "violation" for e in r.events()) for r in mine]
             updates = [r.summary["train"]["updates"] for r in mine if r.summary.get("train", {}).get("updates")]
             walls = [w for w in (aggregate.training_wall_min(r) for r in mine) if w is not None]

@@ -16,6 +16,7 @@ from torchrl.record.loggers import get_logger
 from tqdm import tqdm
 
 from pipeline.runs.snapshots import PolicySnapshots
+from rl_env.env import CURRICULA_SAVE_STEPS
 
 
 class TrainingMonitor:
@@ -27,6 +28,7 @@ class TrainingMonitor:
         self.logger = get_logger(logger, logger_name=str(self.run_dir / "logs"), experiment_name="train")
         self.period_s = period_s
         self.snapshots = snapshots  # pipeline.runs.snapshots.PolicySnapshots: called with the driving time
+        self._snapshot_block = -1
         self._next = 0.0
         self._events_read = 0
         self._t0 = time.time()
@@ -41,8 +43,11 @@ class TrainingMonitor:
         self.laps = 0
 
     def __call__(self, state) -> None:
-        if self.snapshots is not None and self.snapshots.due:  # every tick: the driving time is saved every 5 s
-            self.snapshots(state, self._driven())
+        if self.snapshots is not None and self.snapshots.due:
+            block = state.counters.env_steps // CURRICULA_SAVE_STEPS
+            if block != self._snapshot_block:  # the driving time in curricula.json moves on every block of steps
+                self._snapshot_block = block
+                self.snapshots(state, self._driven())
         now = time.monotonic()
         if now < self._next:
             return
