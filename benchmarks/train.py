@@ -5,7 +5,8 @@
     python -m benchmarks.train --json --mode sync           # the one-process ablation
     python -m benchmarks.train --json --realtime            # no back-pressure
     python -m benchmarks.train --json sac.update=torchrl    # Hydra overrides of conf/train.yaml
-    python -m benchmarks.train --loss-options [--json]      # SAC update speed options side by side
+    python -m benchmarks.train --loss-options [--json]      # SAC update speed options side by side (+ SB3)
+    python -m benchmarks.train --loss-options --modes fast_bf16_eager --profile   # where the time goes
 
 The learner's config is conf/train.yaml's (``rl_env.factory.default_config`` with the overrides on the
 command line; ``--loss-mode`` is ``sac.update``, ``--warmup`` ``sac.warmup_frames``, ``--realtime``
@@ -99,7 +100,7 @@ def sb3_updater(sac, obs_dim: int, act_dim: int, seed: int) -> tuple[_SB3Step, d
 
 
 def bench_loss_options(modes=None, n: int = 100, rounds: int = 3, obs_dim: int = 129, act_dim: int = 2,
-                       seed: int = 0, overrides=(), alpha_init: float = 0.7) -> dict:
+                       seed: int = 0, overrides=(), alpha_init: float = 0.7, profile: bool = False) -> dict:
     """updates/s of each update mode (median over interleaved rounds) + correctness.
 
     Modes: ``benchmarks.loss_options.ALL_MODES`` (the two production modes of ``SACUpdater`` and the
@@ -114,7 +115,7 @@ def bench_loss_options(modes=None, n: int = 100, rounds: int = 3, obs_dim: int =
     """
     import dataclasses
 
-    from benchmarks.loss_options import ALL_MODES, is_fast, loss_outputs, make_updater
+    from benchmarks.loss_options import ALL_MODES, arithmetic_reference, is_fast, loss_outputs, make_updater
     from losses.config import SACConfig
     from losses.networks import make_actor_critic
     from losses.sac import FastSACLoss, batch_tensors
@@ -140,7 +141,7 @@ def bench_loss_options(modes=None, n: int = 100, rounds: int = 3, obs_dim: int =
         torch.manual_seed(seed + 1)
         ref = loss(td.clone())
         ref_v = [float(ref[k].detach()) for k in ("loss_actor", "loss_qvalue", "loss_alpha", "entropy")]
-        up = make_updater(loss, lr=sac.lr, tau=sac.tau, mode=mode)
+        up = make_updater(loss, lr=sac.lr, tau=sac.tau, mode=mode, compile=sac.compile)
         torch.manual_seed(seed + 1)
         out = loss_outputs(up, td.clone())
         if is_fast(mode):
@@ -163,10 +164,25 @@ def bench_loss_options(modes=None, n: int = 100, rounds: int = 3, obs_dim: int =
             for _ in range(n):
                 ups[mode].step(b)
             res[mode]["rates"].append(n / (time.perf_counter() - t0))
+    if profile:  # where each mode's time goes: torch.profiler over n updates, the top operators by own time
+        from torch.profiler import ProfilerActivity
+        from torch.profiler import profile as torch_profile
+
+        for mode in modes:
+            b = bt if is_fast(mode) else td
+            with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
+                for _ in range(n):
+                    ups[mode].step(b)
+            res[mode]["profile"] = prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=15,
+                                                             max_name_column_width=48)
     for mode in modes:
         r = res[mode]
         r["updates_per_s"] = statistics.median(r["rates"])
         r["rates"] = [round(x, 1) for x in r["rates"]]
+    if "sb3" in res:  # the ratio of medians of the same interleaved rounds
+        for mode in modes:
+            res[mode]["x_sb3"] = res[mode]["updates_per_s"] / res["sb3"]["updates_per_s"]
+    res["reference"] = arithmetic_reference(obs_dim, act_dim, tuple(sac.hidden), sac.batch_size)
     return res
 
 
@@ -229,6 +245,7 @@ def main(argv=None) -> None:
     ap.add_argument("--modes", default=None, help="comma list for --loss-options")
     ap.add_argument("--n", type=int, default=100, help="updates per round (--loss-options)")
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--profile", action="store_true", help="--loss-options: print each mode's top operators")
     ap.add_argument("overrides", nargs="*", help="Hydra overrides of conf/train.yaml, e.g. sac.hidden=[128,128]")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
@@ -237,14 +254,22 @@ def main(argv=None) -> None:
 
     if args.loss_options:
         res = bench_loss_options(args.modes.split(",") if args.modes else None, n=args.n,
-                                 rounds=args.rounds, overrides=args.overrides)
+                                 rounds=args.rounds, overrides=args.overrides, profile=args.profile)
         if args.json:
             print(json.dumps(res))
         else:
-            print(f"{'mode':20s} {'updates/s':>10s} {'rounds':>24s} {'1st step s':>10s} {'rel diff':>9s}")
+            print(f"{'mode':20s} {'updates/s':>10s} {'x SB3':>6s} {'1st step s':>10s} {'rel diff':>9s}  rounds")
+            ref = res.pop("reference")
             for m, r in res.items():
                 rel = "—" if r["rel_diff_vs_sacloss"] is None else f"{r['rel_diff_vs_sacloss']:9.1e}"
-                print(f"{m:20s} {r['updates_per_s']:10.1f} {str(r['rates']):>24s} {r['first_step_s']:10.2f} {rel:>9s}")
+                x = f"{r['x_sb3']:6.2f}" if "x_sb3" in r else f"{'—':>6s}"
+                print(f"{m:20s} {r['updates_per_s']:10.1f} {x} {r['first_step_s']:10.2f} {rel:>9s}  {r['rates']}")
+            for m, r in res.items():
+                if "profile" in r:
+                    print(f"\n{m}: per {args.n} updates\n{r['profile']}")
+            print(f"arithmetic limit: {ref['gflop_per_update']:.3f} GFLOP/update; " + ", ".join(
+                f"{d} {s} {ref[f'{d}_{s}_gflops']:.0f} GFLOP/s = {ref[f'{d}_{s}_limit_updates_per_s']:.0f} updates/s"
+                for d in ("fp32", "bf16") for s in ("layer", "peak")))
         return
     env_kwargs = json.loads(args.env_kwargs)
     out = run(args.env, args.seconds, args.mode, args.realtime, args.loss_mode, env_kwargs, args.run_dir, args.warmup,

@@ -62,7 +62,8 @@ sac:                   # the learning side of the paper's hyperparameter table
   alpha_init: 1.0
   target_entropy: auto
   warmup_frames: 256   # frames in the buffer before the first update
-  update: fast_bf16    # fast_bf16: the fused SAC update (bf16 matmuls); torchrl: SACLoss itself (losses/updater.py)
+  update: fast_bf16    # fast_bf16: the hand-written SAC update (bf16 matmuls); torchrl: SACLoss and autograd (losses/updater.py)
+  compile: true        # fast_bf16 as one torch.compile graph (~1.7x; needs a C++ compiler, g++ or $CXX); false: eager
 
 algo:
   async: true          # acting and training in separate processes (false: one loop, the ablation's "sync")

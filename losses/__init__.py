@@ -1,5 +1,5 @@
-"""SAC: the networks (``networks.py``), the loss (``sac.py``: TorchRL's ``SACLoss`` and its fused
-copy), one update (``updater.py``), and :func:`make_sac`, which builds all three from ``sac:``."""
+"""SAC: the networks (``networks.py``), the loss (``sac.py``: TorchRL's ``SACLoss``), its gradients written out
+by hand (``sac_grads.py``), one update (``updater.py``), and :func:`make_sac`, which builds them from ``sac:``."""
 from __future__ import annotations
 
 from losses.config import SACConfig
@@ -13,4 +13,4 @@ def make_sac(cfg: SACConfig, obs_dim: int, act_dim: int = 2):
     actor, qnet = make_actor_critic(obs_dim, act_dim, tuple(cfg.hidden), cfg.activation)
     loss = FastSACLoss(actor, qnet, gamma=cfg.gamma, alpha_init=cfg.alpha_init, target_entropy=cfg.target_entropy,
                        activation=cfg.activation)
-    return actor, loss, SACUpdater(loss, lr=cfg.lr, tau=cfg.tau, mode=cfg.update)
+    return actor, loss, SACUpdater(loss, lr=cfg.lr, tau=cfg.tau, mode=cfg.update, compile=cfg.compile)

@@ -22,7 +22,8 @@ class SACConfig:
     alpha_init: float
     target_entropy: float | str  # "auto" = -dim(action)
     warmup_frames: int           # frames in the buffer before the first update
-    update: str                  # "fast_bf16" (the fused path) or "torchrl" (SACLoss itself)
+    update: str                  # "fast_bf16" (the hand-written update) or "torchrl" (SACLoss and autograd)
+    compile: bool                # torch.compile of the hand-written update (fast_bf16)
 
     @classmethod
     def from_mapping(cls, node: Mapping[str, Any]) -> "SACConfig":

@@ -2,13 +2,13 @@
 
 Two modes, ``sac.update`` in ``conf/train.yaml``:
 
-* ``fast_bf16`` (the default): :meth:`FastSACLoss.fast_loss` with its hidden-layer matmuls in bf16
-  (fp32 master weights and optimizer), one fused Adam over every trainable tensor, a foreach lerp
-  for the soft update;
-* ``torchrl``: ``SACLoss.forward`` itself, one Adam per network, TorchRL's ``SoftUpdate``.
+* ``fast_bf16`` (the default): :class:`~losses.sac_grads.SACGrads`, the hand-written forward and backward
+  with its hidden-layer matmuls in bf16 (fp32 master weights and optimizer), compiled by ``torch.compile``
+  when ``sac.compile`` is true; one fused Adam over every trainable tensor, a foreach lerp for the soft update;
+* ``torchrl``: ``SACLoss.forward`` and autograd, one Adam per network, TorchRL's ``SoftUpdate``.
 
-Both optimise the same loss (tests/test_async_plumbing.py); the speed options that were measured
-and not kept are in ``benchmarks/loss_options.py``.
+Both optimise the same loss (tests/test_losses.py); the speed options that were measured and not kept are
+in ``benchmarks/loss_options.py``.
 """
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from tensordict import TensorDict
 from torchrl.objectives import SoftUpdate
 
 from losses.sac import FastSACLoss, batch_tensors
+from losses.sac_grads import SACGrads
 
 MODES = ("fast_bf16", "torchrl")
 
@@ -35,10 +36,11 @@ class UpdateMetrics:
 class SACUpdater:
     """One SAC update per :meth:`step`."""
 
-    def __init__(self, loss: FastSACLoss, *, lr: float, tau: float, mode: str = "fast_bf16"):
+    def __init__(self, loss: FastSACLoss, *, lr: float, tau: float, mode: str = "fast_bf16", compile: bool = False):
         if mode not in MODES:
             raise ValueError(f"sac.update={mode!r}: use one of {', '.join(MODES)}")
         self.loss, self.mode, self.tau = loss, mode, tau
+        self.grads = SACGrads(loss, torch.bfloat16, compile=compile) if mode == "fast_bf16" else None
         self.target_updater = SoftUpdate(loss, tau=tau)
         actor_p = list(loss.actor_network_params.values(True, True))
         critic_p = list(loss.qvalue_network_params.values(True, True))
@@ -55,17 +57,13 @@ class SACUpdater:
 
     def step(self, batch) -> tuple[torch.Tensor, ...] | TensorDict:
         """``batch``: a TensorDict (``torchrl``) or the tuple of :func:`~losses.sac.batch_tensors` (``fast_bf16``)."""
-        for opt in self.optimizers:
-            opt.zero_grad(set_to_none=True)
         if self.mode == "torchrl":
+            for opt in self.optimizers:
+                opt.zero_grad(set_to_none=True)
             out = self.loss(batch)
-            total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
-        else:
-            if isinstance(batch, TensorDict):
-                batch = batch_tensors(batch)
-            out = self.loss.fast_loss(*batch, compute_dtype=torch.bfloat16)
-            total = out[0]
-        total.backward()
+            (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
+        else:  # SACGrads writes every trainable tensor's .grad: nothing to zero
+            out = self.grads(*(batch_tensors(batch) if isinstance(batch, TensorDict) else batch))
         for opt in self.optimizers:
             opt.step()
         with torch.no_grad():
@@ -74,6 +72,20 @@ class SACUpdater:
             else:
                 torch._foreach_lerp_(self._tgt, self._src, self.tau)
         return out
+
+    def warm_up(self, batch_size: int, obs_dim: int, act_dim: int) -> None:
+        """Build the compiled update now, on a batch of zeros, leaving the parameters, the optimizer and the
+        random-number stream as they were (the trainer calls it while the buffer fills)."""
+        if self.grads is None or not self.grads.compiled:
+            return
+        zeros = torch.zeros(batch_size, obs_dim)
+        batch = (zeros, torch.zeros(batch_size, act_dim), torch.zeros(batch_size), zeros.clone(),
+                 torch.zeros(batch_size, dtype=torch.bool), torch.ones(batch_size, dtype=torch.int64))
+        with torch.random.fork_rng(devices=[]):
+            self.grads(*batch)
+        for group in self.optimizers[0].param_groups:
+            for p in group["params"]:
+                p.grad = None
 
     @staticmethod
     def metrics(out) -> UpdateMetrics:

@@ -215,6 +215,7 @@ def test_nstep_loss_target_hand_computed(tmp_path):
     from collectors.buffer import make_replay_buffer, make_write_transforms
     from losses.networks import make_actor_critic
     from losses.sac import FastSACLoss, batch_tensors, check_gamma_consistency
+    from losses.sac_grads import SACGrads
 
     rb = make_replay_buffer(100, tmp_path / "buffer", make_write_transforms())
     _write_one_by_one(rb, _trajectory([1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11], terminal_at=(4,)))
@@ -231,7 +232,7 @@ def test_nstep_loss_target_hand_computed(tmp_path):
     want = 2 * (y ** 2).mean()  # two Q-nets, l2, mean over the batch
     got = loss(batch.clone())["loss_qvalue"]
     assert torch.allclose(got, want, rtol=1e-5), (got, want)
-    got_fast = loss.fast_loss(*batch_tensors(batch))[2]
+    got_fast = SACGrads(loss, None)(*batch_tensors(batch))[2]
     assert torch.allclose(got_fast, want, rtol=1e-5), (got_fast, want)
     # TorchRL's TD0 reads gamma**steps_to_next_obs from the data
     td = batch.clone()

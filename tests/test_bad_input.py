@@ -135,6 +135,7 @@ CONFIGS = [
     ("hidden_empty", ["sac.hidden=[]"], "sac.hidden=[]"),
     ("activation_unknown", ["sac.activation=nope"], "sac.activation=nope: must be one of relu"),
     ("update_unknown", ["sac.update=nope"], "sac.update=nope: must be one of fast_bf16, torchrl"),
+    ("compile_text", ["sac.compile=maybe"], "sac.compile=maybe: must be true or false"),
     ("safety_deploy_unknown", ["deploy_cfg.safety=nope"], "deploy_cfg.safety=nope: must be null (as in training) or one of none"),
     ("safety_model_ftg", ["safety=model", "controller=ftg"], "safety=model: the filter predicts the raceline controllers"),
     ("safety_deploy_model_ftg", ["deploy_cfg.safety=model", "controller=ftg"], "safety=model: the filter predicts"),
@@ -218,6 +219,18 @@ def test_bad_config_value(overrides, keyword):
     with pytest.raises((ConfigError, ValueError)) as e:
         validate_train_config(default_config(overrides))
     assert_one_named_line(str(e.value), keyword)
+
+
+def test_compile_without_a_cxx_compiler_is_refused_in_one_line(monkeypatch):
+    """sac.compile=true where inductor would find no C++ compiler: the run is refused before it starts,
+    with what to do (not inductor's traceback from the trainer process)."""
+    monkeypatch.setenv("CXX", "/nonexistent/g++")
+    with pytest.raises(ConfigError) as e:
+        validate_train_config(default_config([]))
+    assert_one_named_line(str(e.value), "sac.compile=true: needs a C++ compiler")
+    assert "sac.compile=false" in str(e.value)
+    validate_train_config(default_config(["sac.compile=false"]))  # eager needs none
+    validate_train_config(default_config(["sac.update=torchrl"]))
 
 
 @pytest.mark.parametrize("overrides, keyword", [pytest.param(o, k, id=i) for i, o, k in HYDRA])

@@ -1,6 +1,6 @@
-"""losses/: the networks' activation, the fused loss against SACLoss for a non-ReLU activation, the
-target entropy, :func:`losses.make_sac` from conf/train.yaml, and the errors of unknown ``sac`` values.
-All on the synthetic batch of tests/batches.py, CPU, a few seconds."""
+"""losses/: the networks' activation, the hand-written update against SACLoss + autograd for every activation,
+the compiled update against the eager one, the target entropy, :func:`losses.make_sac` from conf/train.yaml,
+and the errors of unknown ``sac`` values. All on the synthetic batch of tests/batches.py, CPU, seconds."""
 from __future__ import annotations
 
 import dataclasses
@@ -47,39 +47,75 @@ def test_networks_use_the_activation(name, cls):
 
 
 # ----------------------------------------------------------------------------------------------
-# (b) the fused loss equals SACLoss.forward, for every activation
+# (b) the hand-written update's losses and gradients equal SACLoss.forward + autograd
 # ----------------------------------------------------------------------------------------------
-@pytest.mark.parametrize("activation", ["relu", "elu", "tanh"])
-def test_fast_loss_matches_sacloss(activation):
-    """The fused loss (fp32) equals TorchRL's SACLoss.forward on a fixed batch: the same random-number
-    consumption, values and gradients; its bf16 path within bf16 tolerance."""
+def _sacloss_and_grads(loss, td, seed=1):
+    """SACLoss.forward on ``td`` and the autograd gradients of its total, per trainable tensor."""
+    params = [p for p in loss.parameters() if p.requires_grad]
+    for p in params:
+        p.grad = None
+    torch.manual_seed(seed)
+    ref = loss(td.clone())
+    (ref["loss_actor"] + ref["loss_qvalue"] + ref["loss_alpha"]).backward()
+    grads = [p.grad.clone() for p in params]
+    for p in params:
+        p.grad = None
+    return ref, params, grads
+
+
+def _rel(a, b):
+    return float((a - b).norm() / b.norm().clamp_min(1e-12))
+
+
+@pytest.mark.parametrize("activation", ["relu", "elu", "tanh", "leaky_relu", "silu", "gelu"])
+def test_hand_written_update_matches_sacloss(activation):
+    """SACGrads in fp32 equals TorchRL's SACLoss.forward + backward on a fixed batch: the same
+    random-number use, the same losses and the same gradient of every trainable tensor; its bf16
+    path (the production one) within bf16 rounding of them."""
     from losses.networks import make_actor_critic
     from losses.sac import FastSACLoss, batch_tensors
+    from losses.sac_grads import SACGrads
     from tests.batches import random_batch
 
     torch.manual_seed(0)
     actor, qnet = make_actor_critic(OBS_DIM, ACT_DIM, HIDDEN, activation)
     loss = FastSACLoss(actor, qnet, gamma=0.96, alpha_init=0.7, activation=activation)
     td = random_batch(256)
+    ref, params, g_ref = _sacloss_and_grads(loss, td)
+    # bf16: 2^-8 per rounding, through a chain of matmuls: ~5 % on the first layer's gradient (measured)
+    for dtype, rtol, gtol in ((None, 1e-5, 1e-4), (torch.bfloat16, 2e-2, 1e-1)):
+        torch.manual_seed(1)
+        out = SACGrads(loss, dtype)(*batch_tensors(td))
+        for k, v in zip(NAMES, out[1:]):
+            assert torch.allclose(v, ref[k].detach(), rtol=rtol, atol=rtol), (dtype, k, float(v), float(ref[k]))
+        for gr, p in zip(g_ref, params):
+            assert p.grad is not None and p.grad.shape == gr.shape and p.grad.dtype == torch.float32
+            assert _rel(p.grad, gr) < gtol, (dtype, p.shape, _rel(p.grad, gr))
+
+
+def test_compiled_update_matches_eager():
+    """sac.compile: the torch.compile'd update gives the eager one's losses and gradients (bf16)."""
+    from losses.networks import make_actor_critic
+    from losses.sac import FastSACLoss, batch_tensors
+    from losses.sac_grads import SACGrads, cxx_compiler
+    from tests.batches import random_batch
+
+    if cxx_compiler() is None:
+        pytest.skip("no C++ compiler for torch.compile")
+    torch.manual_seed(0)
+    actor, qnet = make_actor_critic(OBS_DIM, ACT_DIM, HIDDEN)
+    loss = FastSACLoss(actor, qnet, gamma=0.96, alpha_init=0.7)
     params = [p for p in loss.parameters() if p.requires_grad]
-    torch.manual_seed(1)
-    ref = loss(td.clone())
-    (ref["loss_actor"] + ref["loss_qvalue"] + ref["loss_alpha"]).backward()
-    g_ref = [p.grad.clone() for p in params]
-    for p in params:
-        p.grad = None
-    torch.manual_seed(1)
-    fast = loss.fast_loss(*batch_tensors(td), compute_dtype=None)
-    fast[0].backward()
-    for k, v in zip(NAMES, fast[1:]):
-        assert torch.allclose(v, ref[k].detach(), rtol=1e-5, atol=1e-6), k
-    for gr, p in zip(g_ref, params):
-        assert torch.allclose(p.grad, gr, rtol=1e-4, atol=1e-6)
-    # bf16 matmuls (fp32 masters, the production path): same losses within bf16 tolerance
-    torch.manual_seed(1)
-    bf = loss.fast_loss(*batch_tensors(td), compute_dtype=torch.bfloat16)
-    for k, v in zip(NAMES, bf[1:]):
-        assert torch.allclose(v, ref[k].detach(), rtol=2e-2, atol=2e-2), k
+    bt = batch_tensors(random_batch(64))
+    got = {}
+    for compiled in (False, True):
+        torch.manual_seed(1)
+        out = SACGrads(loss, torch.bfloat16, compile=compiled)(*bt)
+        got[compiled] = ([float(x) for x in out], [p.grad.clone() for p in params])
+    for a, b in zip(got[True][0], got[False][0]):
+        assert a == pytest.approx(b, rel=1e-2, abs=1e-2)
+    for a, b in zip(got[True][1], got[False][1]):
+        assert _rel(a, b) < 2e-2
 
 
 # ----------------------------------------------------------------------------------------------
@@ -88,6 +124,7 @@ def test_fast_loss_matches_sacloss(activation):
 def test_target_entropy_reaches_the_loss():
     from losses.networks import make_actor_critic
     from losses.sac import FastSACLoss, batch_tensors
+    from losses.sac_grads import SACGrads
     from tests.batches import random_batch
 
     td = random_batch(256)
@@ -99,7 +136,7 @@ def test_target_entropy_reaches_the_loss():
         torch.manual_seed(1)
         ref = loss(td.clone())
         torch.manual_seed(1)
-        fast = loss.fast_loss(*batch_tensors(td))
+        fast = SACGrads(loss, None)(*batch_tensors(td))
         out[te] = (float(loss.target_entropy), ref, fast)
     assert out["auto"][0] == -float(ACT_DIM)      # "auto" = -dim(action)
     assert out[-1.5][0] == -1.5
@@ -162,7 +199,7 @@ def test_unknown_sac_value_raises(sac_node, key):
         _, loss, _ = make_sac(SACConfig.from_mapping(sac_node), OBS_DIM)
         with pytest.raises(ValueError, match=r"sac\.update='no-such-value'"):
             SACUpdater(loss, lr=cfg.lr, tau=cfg.tau, mode="no-such-value")
-    else:  # and so does the fused loss
+    else:  # and so does the loss
         from losses.networks import make_actor_critic
         from losses.sac import FastSACLoss
 

@@ -95,6 +95,7 @@ def train_loop(rb, counters: SharedCounters, weights: SharedWeights, cfg: Learne
         _, w = weights.read()  # start from the acting policy's weights (copied in place, so the
         TensorDict.from_module(actor).data.update_(w)  # loss keeps sharing the actor's tensors)
     weights.publish(actor)
+    updater.warm_up(cfg.sac.batch_size, cfg.obs_dim, cfg.act_dim)  # compiles while the actor fills the buffer
     metrics = MetricsCSV(run_dir / "train_metrics.csv")
 
     while not counters.stop and not counters.main_gone and not buffer_ready(rb, max(cfg.sac.warmup_frames,

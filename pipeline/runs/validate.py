@@ -20,6 +20,7 @@ from envs.tracks import BUILTIN_TRACKS
 from envs.world import ConfigError, from_mapping, make_tires, make_track, make_vehicle
 from losses.config import SACConfig
 from losses.networks import ACTIVATIONS
+from losses.sac_grads import cxx_compiler
 from losses.updater import MODES
 from pipeline.learner.checkpoint import check_networks
 from pipeline.learner.config import AlgoConfig, LearnerConfig
@@ -187,6 +188,10 @@ def check_sac(cfg: Mapping) -> None:
         raise bad("sac.target_entropy", entropy, "must be auto or a number")
     choice(cfg, "sac.activation", ACTIVATIONS)
     choice(cfg, "sac.update", MODES)
+    flag(cfg, "sac.compile")
+    if get(cfg, "sac.compile") and get(cfg, "sac.update") == "fast_bf16" and cxx_compiler() is None:
+        raise bad("sac.compile", True, "needs a C++ compiler for torch.compile (g++ on PATH, or $CXX); "
+                                       "install one or set sac.compile=false")
 
 
 def check_algo(cfg: Mapping) -> None:
