@@ -89,26 +89,27 @@ class SACGrads:
         """Row-major MLP [N, in] -> [N, 2A] fp32; returns (out, [(pre, post) per hidden layer], last input)."""
         acts = []
         for w, b in layers[:-1]:
-            pre, x = self._act(F.linear(x, w, b))
+            pre, x = self._act(torch.mm(x, w.t()) + b)
             acts.append((pre, x))
         w, b = layers[-1]
         x_last = x.to(w.dtype)
-        return F.linear(x_last, w, b), acts, x_last
+        return torch.mm(x_last, w.t()) + b, acts, x_last
 
     def _q_forward(self, layers, x: Tensor):
         """Feature-major stacked Q-nets: x [N, in] -> q [E, N] fp32, plus what the backward needs:
-        [(pre, post) of each hidden layer, each [E, out, N]] and the output layer's input."""
+        [(pre, post) of each hidden layer, each [E, out, N]]."""
         w, b = layers[0]
         e, out, inp = w.shape
-        z = torch.addmm(b.reshape(e * out, 1), w.reshape(e * out, inp), x.t()).view(e, out, -1)
+        z = (torch.mm(w.reshape(e * out, inp), x.t()) + b.reshape(e * out, 1)).view(e, out, -1)
         acts = []
         for w, b in layers[1:]:
             pre, h = self._act(z)
             acts.append((pre, h))
-            if w.dtype != h.dtype:
-                h = h.to(w.dtype)
-            z = torch.baddbmm(b.unsqueeze(-1), w, h)
-        return z.squeeze(1), acts, h
+            if w.shape[1] == 1:  # the fp32 output layer as a reduction: the cast of h fuses into it
+                z = (h.to(w.dtype) * w.transpose(1, 2)).sum(1, keepdim=True) + b.unsqueeze(-1)
+            else:
+                z = torch.bmm(w, h) + b.unsqueeze(-1)
+        return z.squeeze(1), acts
 
     # -- one update's loss and gradients ---------------------------------------------------------
     @torch.no_grad()
@@ -171,7 +172,7 @@ class SACGrads:
 
         # online Q-nets over [(obs, action); (obs, a_new)]
         x_q = torch.cat([torch.cat([obs, action], 1), torch.cat([obs, act[n:]], 1)]).to(dt)
-        q, q_acts, q_last_in = self._q_forward(q_c, x_q)
+        q, q_acts = self._q_forward(q_c, x_q)
         diff = q[:, :n] - target
         loss_q = diff.pow(2).sum(0).mean()
         q_min, q_arg = q[:, n:].min(0)
@@ -187,14 +188,16 @@ class SACGrads:
         q_grads = []
         for i in range(len(q_c) - 1, 0, -1):  # layer i's input is hidden activation i - 1
             w = q_c[i][0]
-            h_in = q_last_in if i == len(q_c) - 1 else q_acts[i - 1][1]
+            h_in = q_acts[i - 1][1]
             # contiguous halves: a bmm over a strided slice takes oneDNN's slow path (4x here)
             g1 = g[..., :n].contiguous()
-            q_grads.append((torch.bmm(g1, h_in[..., :n].contiguous().transpose(1, 2)), g1.sum(-1, dtype=torch.float32)))
-            if w.shape[1] == 1:  # the output layer: an outer product, cheaper elementwise than as a bmm
+            if w.shape[1] == 1:  # the fp32 output layer: a reduction and an outer product, elementwise
+                dw = (g1 * h_in[..., :n].to(w.dtype)).sum(-1, keepdim=True).transpose(1, 2)
                 g = w.transpose(1, 2) * g
             else:
+                dw = torch.bmm(g1, h_in[..., :n].contiguous().transpose(1, 2))
                 g = torch.bmm(w.transpose(1, 2), g)
+            q_grads.append((dw, g1.sum(-1, dtype=torch.float32)))
             if g.dtype != dt:
                 g = g.to(dt)
             g = self._bwd(g, *q_acts[i - 1])

@@ -93,8 +93,9 @@ def test_hand_written_update_matches_sacloss(activation):
             assert _rel(p.grad, gr) < gtol, (dtype, p.shape, _rel(p.grad, gr))
 
 
-def test_compiled_update_matches_eager():
-    """sac.compile: the torch.compile'd update gives the eager one's losses and gradients (bf16)."""
+def test_compiled_update_matches_sacloss():
+    """sac.compile: the torch.compile'd update (bf16) gives SACLoss's losses and gradients within the bf16
+    tolerance of the eager one (inductor rounds its fused intermediates less often than eager bf16 does)."""
     from losses.networks import make_actor_critic
     from losses.sac import FastSACLoss, batch_tensors
     from losses.sac_grads import SACGrads, cxx_compiler
@@ -105,17 +106,14 @@ def test_compiled_update_matches_eager():
     torch.manual_seed(0)
     actor, qnet = make_actor_critic(OBS_DIM, ACT_DIM, HIDDEN)
     loss = FastSACLoss(actor, qnet, gamma=0.96, alpha_init=0.7)
-    params = [p for p in loss.parameters() if p.requires_grad]
-    bt = batch_tensors(random_batch(64))
-    got = {}
-    for compiled in (False, True):
-        torch.manual_seed(1)
-        out = SACGrads(loss, torch.bfloat16, compile=compiled)(*bt)
-        got[compiled] = ([float(x) for x in out], [p.grad.clone() for p in params])
-    for a, b in zip(got[True][0], got[False][0]):
-        assert a == pytest.approx(b, rel=1e-2, abs=1e-2)
-    for a, b in zip(got[True][1], got[False][1]):
-        assert _rel(a, b) < 2e-2
+    td = random_batch(64)
+    ref, params, g_ref = _sacloss_and_grads(loss, td)
+    torch.manual_seed(1)
+    out = SACGrads(loss, torch.bfloat16, compile=True)(*batch_tensors(td))
+    for k, v in zip(NAMES, out[1:]):
+        assert torch.allclose(v, ref[k].detach(), rtol=2e-2, atol=2e-2), (k, float(v), float(ref[k]))
+    for gr, p in zip(g_ref, params):
+        assert _rel(p.grad, gr) < 1e-1, (p.shape, _rel(p.grad, gr))
 
 
 # ----------------------------------------------------------------------------------------------
