@@ -13,7 +13,9 @@ nor TorchRL has a faster SAC update for that regime, so the backward is written 
   and the policy's loc/scale are not rounded to bf16), activations kept for the backward, each activation's
   derivative torch's own ``aten.*_backward`` op;
 * with ``compile=True`` the whole forward + backward (a pure function of tensors) is one ``torch.compile``
-  graph (inductor's C++ backend, ``cpp_wrapper``): its elementwise work fuses into a few loops.
+  graph (inductor's C++ backend, ``cpp_wrapper``): its elementwise work fuses into a few loops. The matmuls
+  carry no bias (the bias add fuses into the activation's loop) and the 1-wide fp32 Q output layer is a
+  reduction (the cast of its input fuses into it), which measured 2-4 % faster than addmm/baddbmm.
 
 The two Q-nets are stacked ([2, out, in] weights, as TorchRL's vmap keeps them) and computed feature-major
 ([2, features, batch]) so that each weight enters its matmul untransposed. Same random-number use as
