@@ -12,7 +12,7 @@ and the optimizers work unchanged.
 
 n-step: TorchRL's ``TD0Estimator.value_estimate`` already reads ``steps_to_next_obs`` from the
 batch (written by ``MultiStepTransform``) and bootstraps with ``gamma ** steps_to_next_obs``,
-masked by ``("next", "terminated")``: no subclass of the estimator is needed; the fast path does
+masked by ``("next", "terminated")``: no subclass of the estimator is needed; ``SACGrads`` does
 the same. The ``"gamma"`` entry MultiStepTransform writes (= its own gamma ** k) is *not* read
 by TorchRL, so the transform's gamma and the loss's gamma must agree:
 :func:`check_gamma_consistency` asserts it on a batch.

@@ -130,16 +130,16 @@ class SACGrads:
         batch = [x.reshape(n, -1).contiguous() for x in (obs, action, next_obs)]
         rest = [x.reshape(n).contiguous() for x in (reward, terminated, steps)]
         args = (actor_m, q_m, qt_m, ls.log_alpha, eps, batch[0], batch[1], rest[0], batch[2], rest[1], rest[2])
-        if self._built:
+        try:
             outs, q_grads, actor_grads, d_log_alpha = self._fn(*args)
-        else:
-            try:
-                outs, q_grads, actor_grads, d_log_alpha = self._fn(*args)
-            except Exception as e:  # the compiler is missing or failed: say what to do, not inductor's traceback
-                first = (str(e).strip().splitlines() or [""])[0][:200]
-                raise RuntimeError(f"sac.compile=true: torch.compile could not build the SAC update "
-                                   f"({type(e).__name__}: {first}); set sac.compile=false to run it uncompiled") from e
-            self._built = True
+        except Exception as e:
+            if self._built:
+                raise
+            # the first call compiles: a missing or failing compiler says what to do, not inductor's traceback
+            first = (str(e).strip().splitlines() or [""])[0][:200]
+            raise RuntimeError(f"sac.compile=true: torch.compile could not build the SAC update "
+                               f"({type(e).__name__}: {first}); set sac.compile=false to run it uncompiled") from e
+        self._built = True
         for (w_m, b_m), (dw, db) in zip(reversed(q_m), q_grads):
             w_m.grad, b_m.grad = dw, db
         for (w_m, b_m), (dw, db) in zip(reversed(actor_m), actor_grads):
@@ -156,7 +156,8 @@ class SACGrads:
         alpha = log_alpha.exp()
 
         # actor over [next_obs; obs]: rows :n for the critic target, rows n: for the actor loss
-        out, actor_acts, actor_last_in = self._actor_forward(actor_c, torch.cat([next_obs, obs]).to(dt))
+        x_actor = torch.cat([next_obs, obs]).to(dt)
+        out, actor_acts, actor_last_in = self._actor_forward(actor_c, x_actor)
         loc, s = out.chunk(2, -1)
         sp_in = s + ls.scale_bias
         scale_raw = F.softplus(sp_in) + ls.scale_min
@@ -228,7 +229,7 @@ class SACGrads:
             if g.dtype != dt:
                 g = g.to(dt)
             g = self._bwd(g, None if pre_h is None else pre_h[n:], post_h[n:])
-            x_in = actor_acts[i - 1][1][n:] if i > 0 else obs.to(dt)
+            x_in = actor_acts[i - 1][1][n:] if i > 0 else x_actor[n:]
             actor_grads.append((g.t().mm(x_in), g.sum(0, dtype=torch.float32)))
             if i > 0:
                 g = g.mm(actor_c[i][0])

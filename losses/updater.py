@@ -83,9 +83,7 @@ class SACUpdater:
                  torch.zeros(batch_size, dtype=torch.bool), torch.ones(batch_size, dtype=torch.int64))
         with torch.random.fork_rng(devices=[]):
             self.grads(*batch)
-        for group in self.optimizers[0].param_groups:
-            for p in group["params"]:
-                p.grad = None
+        self.optimizers[0].zero_grad(set_to_none=True)
 
     @staticmethod
     def metrics(out) -> UpdateMetrics:
