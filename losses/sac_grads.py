@@ -82,36 +82,56 @@ class SACGrads:
     def _cast(self, layers):
         if self.dtype is None:
             return layers
-        return [(w.to(self.dtype), b.to(self.dtype)) for w, b in layers[:-1]] + [layers[-1]]
+        # biases stay fp32: the add of a bf16 matmul's output and an fp32 bias runs in fp32 in the activation's
+        # loop, where inductor would otherwise fuse a bf16 bias into oneDNN's addmm (measured 20-30 % slower here)
+        return [(w.to(self.dtype), b) for w, b in layers[:-1]] + [layers[-1]]
 
     def _act(self, z: Tensor) -> tuple[Tensor | None, Tensor]:
-        return (z, self._fwd(z)) if self._keep_pre else (None, self._fwd(z))
+        """(pre-activation if its derivative needs it, activation), both in the compute dtype."""
+        dt = self.dtype or z.dtype
+        pre = z.to(dt) if self._keep_pre else None
+        return pre, self._fwd(z).to(dt)
 
     def _actor_forward(self, layers, x: Tensor):
-        """Row-major MLP [N, in] -> [N, 2A] fp32; returns (out, [(pre, post) per hidden layer], last input)."""
+        """MLP [N, in] -> [2A, N] fp32 (hidden layers row-major, the policy head's output feature-major, so that
+        each of its rows is contiguous); returns (out, [(pre, post) per hidden layer], last input)."""
         acts = []
         for w, b in layers[:-1]:
             pre, x = self._act(torch.mm(x, w.t()) + b)
             acts.append((pre, x))
         w, b = layers[-1]
         x_last = x.to(w.dtype)
-        return torch.mm(x_last, w.t()) + b, acts, x_last
+        return torch.mm(w, x_last.t()) + b.unsqueeze(1), acts, x_last
 
-    def _q_forward(self, layers, x: Tensor):
-        """Feature-major stacked Q-nets: x [N, in] -> q [E, N] fp32, plus what the backward needs:
-        [(pre, post) of each hidden layer, each [E, out, N]]."""
-        w, b = layers[0]
-        e, out, inp = w.shape
-        z = (torch.mm(w.reshape(e * out, inp), x.t()) + b.reshape(e * out, 1)).view(e, out, -1)
-        acts = []
-        for w, b in layers[1:]:
-            pre, h = self._act(z)
-            acts.append((pre, h))
-            if w.shape[1] == 1:  # the fp32 output layer as a reduction: the cast of h fuses into it
-                z = (h.to(w.dtype) * w.transpose(1, 2)).sum(1, keepdim=True) + b.unsqueeze(-1)
-            else:
-                z = torch.bmm(w, h) + b.unsqueeze(-1)
-        return z.squeeze(1), acts
+    def _cast_q(self, layers, obs_dim: int):
+        """The Q-nets' layers for :meth:`_q_forward`: the first split into its observation columns (compute
+        dtype) and its action columns (fp32), then as :meth:`_cast`."""
+        (w, b), *rest = layers
+        return [(w[..., :obs_dim].to(self.dtype or w.dtype), w[..., obs_dim:], b)] + self._cast(rest)
+
+    def _q_forward(self, layers, x_obs: Tensor, actions: list[Tensor]):
+        """Feature-major stacked Q-nets on (x_obs, a) for each ``a`` in ``actions`` ([N, O] and [A, N] -> q [E, N]
+        fp32), plus what the backward needs: [(pre, post) of each hidden layer, each [E, out, N]]. The first
+        layer's observation part is one matmul shared by every action; its A action columns are an fp32 sum that
+        fuses into the activation's loop (no concatenated input, no K = O + A matmul)."""
+        (w_o, w_a, b), *rest = layers
+        e, out, obs_dim = w_o.shape
+        z_obs = torch.mm(w_o.reshape(e * out, obs_dim), x_obs.t()).view(e, out, -1)
+        res = []
+        for a in actions:
+            z = z_obs + b.unsqueeze(-1)
+            for j in range(a.shape[0]):  # the action's few components, one multiply-add each
+                z = z + w_a[..., j:j + 1] * a[j]
+            acts = []
+            for w, bb in rest:
+                pre, h = self._act(z)
+                acts.append((pre, h))
+                if w.shape[1] == 1:  # the fp32 output layer as a reduction: the cast of h fuses into it
+                    z = (h.to(w.dtype) * w.transpose(1, 2)).sum(1, keepdim=True) + bb.unsqueeze(-1)
+                else:
+                    z = torch.bmm(w, h) + bb.unsqueeze(-1)
+            res.append((z.squeeze(1), acts))
+        return res
 
     # -- one update's loss and gradients ---------------------------------------------------------
     @torch.no_grad()
@@ -123,13 +143,14 @@ class SACGrads:
         actor_m, q_m, qt_m = ls.linear_layers()
         n = obs.shape[0]
         # drawn outside the graph, in eager torch's order: the next action's noise, then the actor's
-        eps = torch.empty(2 * n, action.shape[1])
+        eps = torch.empty(2 * n, action.shape[-1])
         eps[:n].normal_()
         eps[n:].normal_()
-        # one canonical layout, so that every batch meets the same compiled graph
-        batch = [x.reshape(n, -1).contiguous() for x in (obs, action, next_obs)]
+        # one canonical layout, so that every batch meets the same compiled graph; the action [A, B]
+        batch = [x.reshape(n, -1).contiguous() for x in (obs, next_obs)]
         rest = [x.reshape(n).contiguous() for x in (reward, terminated, steps)]
-        args = (actor_m, q_m, qt_m, ls.log_alpha, eps, batch[0], batch[1], rest[0], batch[2], rest[1], rest[2])
+        action_t = action.reshape(n, -1).t().contiguous()
+        args = (actor_m, q_m, qt_m, ls.log_alpha, eps.t(), batch[0], action_t, rest[0], batch[1], rest[1], rest[2])
         try:
             outs, q_grads, actor_grads, d_log_alpha = self._fn(*args)
         except Exception as e:
@@ -148,17 +169,20 @@ class SACGrads:
         return outs
 
     def _compute(self, actor_m, q_m, qt_m, log_alpha, eps, obs, action, reward, next_obs, terminated, steps):
-        """The losses and the gradients as a pure function of tensors (what ``torch.compile`` traces)."""
+        """The losses and the gradients as a pure function of tensors (what ``torch.compile`` traces); ``eps``
+        and ``action`` feature-major ([A, B]: the policy head works on contiguous rows of B)."""
         ls = self.loss
-        actor_c, q_c, qt_c = self._cast(actor_m), self._cast(q_m), self._cast(qt_m)
+        obs_dim = obs.shape[1]
+        actor_c, q_c, qt_c = self._cast(actor_m), self._cast_q(q_m, obs_dim), self._cast_q(qt_m, obs_dim)
         dt = self.dtype or obs.dtype
         n = obs.shape[0]
         alpha = log_alpha.exp()
 
         # actor over [next_obs; obs]: rows :n for the critic target, rows n: for the actor loss
         x_actor = torch.cat([next_obs, obs]).to(dt)
+        x_next, x_obs = x_actor[:n], x_actor[n:]
         out, actor_acts, actor_last_in = self._actor_forward(actor_c, x_actor)
-        loc, s = out.chunk(2, -1)
+        loc, s = out.chunk(2, 0)  # [A, 2n] each
         sp_in = s + ls.scale_bias
         scale_raw = F.softplus(sp_in) + ls.scale_min
         scale = scale_raw.clamp_min(ls.scale_lb)
@@ -166,70 +190,66 @@ class SACGrads:
         t = torch.tanh(pre)
         act = t.clamp(-ls.tanh_lim, ls.tanh_lim)
         logp = (-(eps * eps) * 0.5 - scale.log() - _HALF_LOG_2PI
-                - 2.0 * (_LOG2 - pre - F.softplus(-2.0 * pre))).sum(-1)
+                - 2.0 * (_LOG2 - pre - F.softplus(-2.0 * pre))).sum(0)
 
         # critic target (target Q-nets, the next action)
-        q_next = self._q_forward(qt_c, torch.cat([next_obs, act[:n]], 1).to(dt))[0]
+        q_next = self._q_forward(qt_c, x_next, [act[:, :n]])[0][0]
         v_next = (q_next - alpha * logp[:n]).min(0)[0]
         target = reward + torch.pow(ls.nstep_gamma, steps.to(v_next.dtype)) * (~terminated).to(v_next.dtype) * v_next
 
-        # online Q-nets over [(obs, action); (obs, a_new)]
-        x_q = torch.cat([torch.cat([obs, action], 1), torch.cat([obs, act[n:]], 1)]).to(dt)
-        q, q_acts = self._q_forward(q_c, x_q)
-        diff = q[:, :n] - target
+        # online Q-nets on (obs, action) for the critic loss and on (obs, a_new) for the actor loss
+        (q, acts_c), (q_new, acts_a) = self._q_forward(q_c, x_obs, [action, act[:, n:]])
+        diff = q - target
         loss_q = diff.pow(2).sum(0).mean()
-        q_min, q_arg = q[:, n:].min(0)
+        q_min, q_arg = q_new.min(0)
         logp_new = logp[n:]
         loss_actor = (alpha * logp_new - q_min).mean()
         loss_alpha = (-log_alpha * (logp_new + ls.target_entropy)).mean()
 
-        # backward through the Q-nets: dL/dq of the critic loss (first half), of the actor loss (second half)
-        g = torch.zeros(q.shape)
-        g[:, :n] = diff * (2.0 / n)
-        g[:, n:].scatter_(0, q_arg.unsqueeze(0), -1.0 / n)
-        g = g.unsqueeze(1)  # [E, 1, 2n]
+        # backward through the Q-nets: the critic loss's dL/dq gives the weight gradients, the actor loss's
+        # (-1/n at the smaller of the Q-values) only the gradient of the action
+        n_q = q.shape[0]
+        g_c = (diff * (2.0 / n)).unsqueeze(1)  # [E, 1, n]
+        g_a = ((torch.arange(n_q).unsqueeze(1) == q_arg).to(q.dtype) * (-1.0 / n)).unsqueeze(1)
         q_grads = []
         for i in range(len(q_c) - 1, 0, -1):  # layer i's input is hidden activation i - 1
             w = q_c[i][0]
-            h_in = q_acts[i - 1][1]
-            # contiguous halves: a bmm over a strided slice takes oneDNN's slow path (4x here)
-            g1 = g[..., :n].contiguous()
+            h_in = acts_c[i - 1][1]
             if w.shape[1] == 1:  # the fp32 output layer: a reduction and an outer product, elementwise
-                dw = (g1 * h_in[..., :n].to(w.dtype)).sum(-1, keepdim=True).transpose(1, 2)
-                g = w.transpose(1, 2) * g
+                dw = (g_c * h_in.to(w.dtype)).sum(-1, keepdim=True).transpose(1, 2)
+                up_c, up_a = w.transpose(1, 2) * g_c, w.transpose(1, 2) * g_a
             else:
-                dw = torch.bmm(g1, h_in[..., :n].contiguous().transpose(1, 2))
-                g = torch.bmm(w.transpose(1, 2), g)
-            q_grads.append((dw, g1.sum(-1, dtype=torch.float32)))
-            if g.dtype != dt:
-                g = g.to(dt)
-            g = self._bwd(g, *q_acts[i - 1])
-        w1, _ = q_c[0]
-        e, hid, inp = w1.shape
-        g = g.reshape(e * hid, -1)
-        q_grads.append((torch.mm(g[:, :n], x_q[:n]).view(e, hid, inp), g[:, :n].sum(-1, dtype=torch.float32).view(e, hid)))
-        obs_dim = obs.shape[1]
-        d_act = torch.mm(g[:, n:].t(), w1.reshape(e * hid, inp)[:, obs_dim:]).float()  # [n, A], summed over the nets
+                dw = torch.bmm(g_c, h_in.transpose(1, 2))
+                up_c, up_a = torch.bmm(w.transpose(1, 2), g_c), torch.bmm(w.transpose(1, 2), g_a)
+            q_grads.append((dw, g_c.sum(-1, dtype=torch.float32)))
+            g_c = self._bwd(up_c.to(dt), *acts_c[i - 1])
+            g_a = self._bwd(up_a.to(dt), *acts_a[i - 1])
+        w1_o, w1_a, _ = q_c[0]
+        e, hid, _ = w1_o.shape
+        g_c, g_a = g_c.reshape(e * hid, n), g_a.reshape(e * hid, n)
+        dw1 = torch.cat([torch.mm(g_c, x_obs), torch.mm(g_c, action.t().to(dt))], 1).view(e, hid, -1)
+        q_grads.append((dw1, g_c.sum(-1, dtype=torch.float32).view(e, hid)))
+        d_act = torch.mm(w1_a.reshape(e * hid, -1).t().to(dt), g_a).float()  # [A, n], summed over the nets
 
-        # backward through the squashed Gaussian to the actor's output (rows n: only)
-        t_n, eps_n, scale_n = t[n:], eps[n:], scale[n:]
+        # backward through the squashed Gaussian to the actor's output (columns n: only)
+        t_n, eps_n, scale_n = t[:, n:], eps[:, n:], scale[:, n:]
         inside = (t_n >= -ls.tanh_lim) & (t_n <= ls.tanh_lim)
         a_over_n = alpha / n
         # d logp / d pre of the tanh correction -2(log 2 - x - softplus(-2x)) is 2 tanh(x)
         d_pre = d_act * inside * (1.0 - t_n * t_n) + a_over_n * 2.0 * t_n
         d_scale = d_pre * eps_n - a_over_n / scale_n
-        d_s = d_scale * (scale_raw[n:] >= ls.scale_lb) * torch.sigmoid(sp_in[n:])
-        g = torch.cat([d_pre, d_s], -1)  # [n, 2A] fp32
+        d_s = d_scale * (scale_raw[:, n:] >= ls.scale_lb) * torch.sigmoid(sp_in[:, n:])
+        g = torch.cat([d_pre, d_s], 0)  # [2A, n] fp32
         actor_grads = []
         w_last = actor_c[-1][0]
-        actor_grads.append((g.t().mm(actor_last_in[n:]), g.sum(0)))
-        g = g.mm(w_last)
+        actor_grads.append((g.mm(actor_last_in[n:]), g.sum(1)))
+        g = g.t().mm(w_last)
         for i in range(len(actor_c) - 2, -1, -1):
             pre_h, post_h = actor_acts[i]
             if g.dtype != dt:
                 g = g.to(dt)
             g = self._bwd(g, None if pre_h is None else pre_h[n:], post_h[n:])
-            x_in = actor_acts[i - 1][1][n:] if i > 0 else x_actor[n:]
+            x_in = actor_acts[i - 1][1][n:] if i > 0 else x_obs
             actor_grads.append((g.t().mm(x_in), g.sum(0, dtype=torch.float32)))
             if i > 0:
                 g = g.mm(actor_c[i][0])

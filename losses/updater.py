@@ -51,6 +51,7 @@ class SACUpdater:
         else:
             # one Adam over every trainable tensor; fused=True is the single-kernel CPU path
             self.optimizers = [torch.optim.Adam(actor_p + critic_p + alpha_p, lr=lr, fused=True)]
+        self._adam_lists = None  # (params, exp_avgs, exp_avg_sqs, steps) of the fused Adam, once its state exists
         keys = list(loss.qvalue_network_params.keys(True, True))
         self._src = [loss.qvalue_network_params.get(k) for k in keys]
         self._tgt = [loss.target_qvalue_network_params.get(k) for k in keys]
@@ -64,14 +65,36 @@ class SACUpdater:
             (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
         else:  # SACGrads writes every trainable tensor's .grad: nothing to zero
             out = self.grads(*(batch_tensors(batch) if isinstance(batch, TensorDict) else batch))
-        for opt in self.optimizers:
-            opt.step()
+        if self.mode == "torchrl":
+            for opt in self.optimizers:
+                opt.step()
+        else:
+            self._adam_step()
         with torch.no_grad():
             if self.mode == "torchrl":
                 self.target_updater.step()
             else:
                 torch._foreach_lerp_(self._tgt, self._src, self.tau)
         return out
+
+    @torch.no_grad()
+    def _adam_step(self) -> None:
+        """``Adam(fused=True).step()`` with its per-call Python taken out: the same kernel (``torch._fused_adam_``)
+        on the optimizer's own state tensors, listed once. ``Optimizer.step`` regroups and re-reads 13 tensors'
+        state on every call, ~0.2 ms of the ~4 ms update here (BENCHMARKS.md); torch has no lighter public entry.
+        The first call (and the first after :meth:`load_state_dict`) is ``Optimizer.step`` itself, which creates the state."""
+        opt = self.optimizers[0]
+        if self._adam_lists is None:
+            opt.step()
+            params = list(opt.param_groups[0]["params"])
+            self._adam_lists = (params, *([opt.state[p][k] for p in params] for k in ("exp_avg", "exp_avg_sq", "step")))
+            return
+        params, exp_avgs, exp_avg_sqs, steps = self._adam_lists
+        group = opt.param_groups[0]
+        torch._foreach_add_(steps, 1)
+        torch._fused_adam_(params, [p.grad for p in params], exp_avgs, exp_avg_sqs, [], steps, lr=group["lr"],
+                           beta1=group["betas"][0], beta2=group["betas"][1], weight_decay=group["weight_decay"],
+                           eps=group["eps"], amsgrad=group["amsgrad"], maximize=group["maximize"])
 
     def warm_up(self, batch_size: int, obs_dim: int, act_dim: int) -> None:
         """Build the compiled update now, on a batch of zeros, leaving the parameters, the optimizer and the
@@ -98,3 +121,4 @@ class SACUpdater:
     def load_state_dict(self, sd):
         for o, s in zip(self.optimizers, sd["optimizers"]):
             o.load_state_dict(s)
+        self._adam_lists = None  # load_state_dict replaced the state tensors

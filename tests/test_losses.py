@@ -116,6 +116,51 @@ def test_compiled_update_matches_sacloss():
         assert _rel(p.grad, gr) < 1e-1, (p.shape, _rel(p.grad, gr))
 
 
+def test_updater_adam_is_torch_adam():
+    """The fast update's Adam step (torch's fused kernel on cached state lists) leaves the same parameters and
+    optimizer state as ``torch.optim.Adam(fused=True).step()``, also after a resume (``load_state_dict``)."""
+    import copy
+
+    from torchrl.objectives import SoftUpdate
+
+    from losses.networks import make_actor_critic
+    from losses.sac import FastSACLoss, batch_tensors
+    from losses.sac_grads import SACGrads
+    from losses.updater import SACUpdater
+    from tests.batches import random_batch
+
+    def make():
+        torch.manual_seed(0)
+        actor, qnet = make_actor_critic(OBS_DIM, ACT_DIM, HIDDEN)
+        return FastSACLoss(actor, qnet, gamma=0.96, alpha_init=0.7)
+
+    batches = [batch_tensors(random_batch(64, seed=i)) for i in range(4)]
+    loss_ref, loss = make(), make()
+    grads = SACGrads(loss_ref, torch.bfloat16)
+    params_ref = [p for n in ("actor_network_params", "qvalue_network_params")
+                  for p in getattr(loss_ref, n).values(True, True)] + [loss_ref.log_alpha]
+    opt_ref = torch.optim.Adam(params_ref, lr=3e-4, fused=True)
+    soft_ref = SoftUpdate(loss_ref, tau=0.005)
+    up = SACUpdater(loss, lr=3e-4, tau=0.005)
+    for i, b in enumerate(batches):
+        if i == 2:  # a resume: the state is replaced by a copy of itself
+            up.load_state_dict(copy.deepcopy(up.state_dict()))
+        torch.manual_seed(i)
+        grads(*b)
+        opt_ref.step()
+        soft_ref.step()
+        torch.manual_seed(i)
+        up.step(b)
+    got = [p for n in ("actor_network_params", "qvalue_network_params")
+           for p in getattr(loss, n).values(True, True)] + [loss.log_alpha]
+    for p, q in zip(got, params_ref):
+        assert torch.equal(p, q)
+    sd, sd_ref = up.optimizers[0].state_dict()["state"], opt_ref.state_dict()["state"]
+    for k in sd_ref:
+        for name in ("step", "exp_avg", "exp_avg_sq"):
+            assert torch.equal(sd[k][name], sd_ref[k][name]), (k, name)
+
+
 # ----------------------------------------------------------------------------------------------
 # (c) sac.target_entropy reaches TorchRL's loss
 # ----------------------------------------------------------------------------------------------
