@@ -106,15 +106,16 @@ def loss_outputs(updater: SACUpdater, batch: TensorDict):
 # ----------------------------------------------------------------------------------------------
 def update_flops(obs_dim: int, act_dim: int, hidden: tuple[int, ...], batch: int, n_q: int = 2) -> int:
     """Multiply-add FLOPs (2 per MAC) of the matmuls of one hand-written update (``losses/sac_grads.py``):
-    the actor forward on 2B rows, the target Q-nets on B, the online Q-nets on 2B, their weight gradients on
-    B and data gradients (layers after the first) on 2B plus the action gradient, the actor's weight gradients
-    on B and data gradients on B."""
+    the actor forward on 2B rows, the target Q-nets on B, the online Q-nets on 2B (their first layer's
+    observation part on B: shared by both halves), their weight gradients on B and data gradients (layers after
+    the first) on 2B plus the action gradient, the actor's weight gradients on B and data gradients on B."""
     actor = [obs_dim, *hidden, 2 * act_dim]
     q = [obs_dim + act_dim, *hidden, 1]
     a_mac = sum(x * y for x, y in zip(actor, actor[1:]))
     q_mac = sum(x * y for x, y in zip(q, q[1:]))
     b = batch
-    macs = (2 * b * a_mac + n_q * b * q_mac + n_q * 2 * b * q_mac      # forward: actor, target Q, online Q
+    online = n_q * (b * obs_dim * q[1] + 2 * b * (q_mac - obs_dim * q[1]))
+    macs = (2 * b * a_mac + n_q * b * q_mac + online                   # forward: actor, target Q, online Q
             + n_q * b * q_mac + n_q * 2 * b * (q_mac - q[0] * q[1])    # Q: weight grads, data grads
             + n_q * b * act_dim * q[1]                                 # Q: d(Q)/d(action)
             + b * a_mac + b * (a_mac - actor[0] * actor[1]))           # actor: weight grads, data grads

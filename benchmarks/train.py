@@ -170,10 +170,19 @@ def bench_loss_options(modes=None, n: int = 100, rounds: int = 3, obs_dim: int =
 
         for mode in modes:
             b = bt if is_fast(mode) else td
+            if mode == "fast_bf16" and sac.compile:
+                # profile the same graph built without cpp_wrapper and with inductor's kernel profile, so that
+                # its matmuls and each of its fused loops are rows of the table (inside cpp_wrapper they are not)
+                import torch._inductor.config as inductor_config
+
+                with inductor_config.patch({"cpp.enable_kernel_profile": True}):
+                    grads = ups[mode].grads
+                    grads._fn = torch.compile(grads._compute, dynamic=False)
+                    ups[mode].step(b)
             with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
                 for _ in range(n):
                     ups[mode].step(b)
-            res[mode]["profile"] = prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=15,
+            res[mode]["profile"] = prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=25,
                                                              max_name_column_width=48)
     for mode in modes:
         r = res[mode]

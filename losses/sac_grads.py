@@ -6,16 +6,19 @@ autograd's graph, its casts and its accumulation of gradients cost as much again
 nor TorchRL has a faster SAC update for that regime, so the backward is written here once, by hand:
 
 * the actor runs once over ``[next_obs; obs]`` (the target's next action and the actor loss's action in one pass);
-* the online Q-nets run once over ``[(obs, action); (obs, a_new)]``: the critic loss's Q and the actor loss's Q
-  share the weights, so one forward serves both; the backward takes the weight gradients from the first half
-  only (SACLoss detaches the Q-nets for the actor loss) and the action gradient from the second half only;
-* hidden-layer matmuls in bf16 (fp32 master weights, cast once per update; fp32 output layers, so that Q-values
-  and the policy's loc/scale are not rounded to bf16), activations kept for the backward, each activation's
-  derivative torch's own ``aten.*_backward`` op;
+* the online Q-nets run on ``(obs, action)`` (the critic loss) and on ``(obs, a_new)`` (the actor loss): their
+  first layer's observation part is one matmul shared by both, its two action columns an fp32 multiply-add in
+  the activation's loop; the backward takes the weight gradients from the critic half only (SACLoss detaches
+  the Q-nets for the actor loss) and the action gradient from the actor half only;
+* hidden-layer matmuls in bf16 (fp32 master weights, cast once per update; fp32 biases, added in the activation's
+  loop; fp32 output layers, so that Q-values and the policy's loc/scale are not rounded to bf16), activations
+  kept for the backward, each activation's derivative torch's own ``aten.*_backward`` op;
 * with ``compile=True`` the whole forward + backward (a pure function of tensors) is one ``torch.compile``
-  graph (inductor's C++ backend, ``cpp_wrapper``): its elementwise work fuses into a few loops. The matmuls
-  carry no bias (the bias add fuses into the activation's loop) and the 1-wide fp32 Q output layer is a
-  reduction (the cast of its input fuses into it), which measured 2-4 % faster than addmm/baddbmm.
+  graph (inductor's C++ backend, ``cpp_wrapper``): its elementwise work fuses into a few loops. What made those
+  loops fast here (BENCHMARKS.md): no concatenated inputs and no slices of a tensor that two losses share (each
+  became a masked or gathering loop), the policy head and the actions feature-major ([A, B]: contiguous rows),
+  an fp32 bias on a bf16 matmul (inductor fuses a bias of the matmul's dtype into oneDNN's slower addmm), the
+  1-wide Q output layer as a reduction.
 
 The two Q-nets are stacked ([2, out, in] weights, as TorchRL's vmap keeps them) and computed feature-major
 ([2, features, batch]) so that each weight enters its matmul untransposed. Same random-number use as

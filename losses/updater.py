@@ -4,7 +4,8 @@ Two modes, ``sac.update`` in ``conf/train.yaml``:
 
 * ``fast_bf16`` (the default): :class:`~losses.sac_grads.SACGrads`, the hand-written forward and backward
   with its hidden-layer matmuls in bf16 (fp32 master weights and optimizer), compiled by ``torch.compile``
-  when ``sac.compile`` is true; one fused Adam over every trainable tensor, a foreach lerp for the soft update;
+  when ``sac.compile`` is true; one fused Adam over every trainable tensor (``torch.optim.Adam(fused=True)``,
+  its kernel called on cached state lists: :meth:`SACUpdater._adam_step`), a foreach lerp for the soft update;
 * ``torchrl``: ``SACLoss.forward`` and autograd, one Adam per network, TorchRL's ``SoftUpdate``.
 
 Both optimise the same loss (tests/test_losses.py); the speed options that were measured and not kept are
