@@ -7,7 +7,7 @@ nor TorchRL has a faster SAC update for that regime, so the backward is written 
 
 * the actor runs once over ``[next_obs; obs]`` (the target's next action and the actor loss's action in one pass);
 * the online Q-nets run on ``(obs, action)`` (the critic loss) and on ``(obs, a_new)`` (the actor loss): their
-  first layer's observation part is one matmul shared by both, its two action columns an fp32 multiply-add in
+  first layer's observation part is one matmul shared by both, its A action columns an fp32 multiply-add in
   the activation's loop; the backward takes the weight gradients from the critic half only (SACLoss detaches
   the Q-nets for the actor loss) and the action gradient from the actor half only;
 * hidden-layer matmuls in bf16 (fp32 master weights, cast once per update; fp32 biases, added in the activation's
@@ -63,7 +63,8 @@ def cxx_compiler() -> str | None:
 
 class SACGrads:
     """One call per update: SACLoss's losses on a batch, with the gradient of their sum written into every
-    trainable tensor's ``.grad`` (actor, online Q-nets, ``log_alpha``); then an optimizer step.
+    trainable tensor's ``.grad`` (actor, online Q-nets, ``log_alpha``); the optimizer step is the caller's
+    (:class:`~losses.updater.SACUpdater`).
 
     ``compute_dtype``: the hidden layers' matmul dtype (bf16, or None for fp32 throughout);
     ``compile``: run the forward + backward as one ``torch.compile`` graph (needs a C++ compiler).
@@ -181,7 +182,7 @@ class SACGrads:
         n = obs.shape[0]
         alpha = log_alpha.exp()
 
-        # actor over [next_obs; obs]: rows :n for the critic target, rows n: for the actor loss
+        # actor over [next_obs; obs]: input rows (policy-head columns) :n for the critic target, n: for the actor loss
         x_actor = torch.cat([next_obs, obs]).to(dt)
         x_next, x_obs = x_actor[:n], x_actor[n:]
         out, actor_acts, actor_last_in = self._actor_forward(actor_c, x_actor)

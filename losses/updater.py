@@ -52,7 +52,8 @@ class SACUpdater:
         else:
             # one Adam over every trainable tensor; fused=True is the single-kernel CPU path
             self.optimizers = [torch.optim.Adam(actor_p + critic_p + alpha_p, lr=lr, fused=True)]
-        self._adam_lists = None  # (params, exp_avgs, exp_avg_sqs, steps) of the fused Adam, once its state exists
+        # (params, exp_avgs, exp_avg_sqs, steps) of the fused Adam once its state exists; () = use Optimizer.step
+        self._adam_lists = None
         keys = list(loss.qvalue_network_params.keys(True, True))
         self._src = [loss.qvalue_network_params.get(k) for k in keys]
         self._tgt = [loss.target_qvalue_network_params.get(k) for k in keys]
@@ -83,12 +84,19 @@ class SACUpdater:
         """``Adam(fused=True).step()`` with its per-call Python taken out: the same kernel (``torch._fused_adam_``)
         on the optimizer's own state tensors, listed once. ``Optimizer.step`` regroups and re-reads 13 tensors'
         state on every call, ~0.2 ms of the ~4 ms update here (BENCHMARKS.md); torch has no lighter public entry.
-        The first call (and the first after :meth:`load_state_dict`) is ``Optimizer.step`` itself, which creates the state."""
+        The first call (and the first after :meth:`load_state_dict`) is ``Optimizer.step`` itself, which creates the state;
+        an optimizer this shortcut was not written for (several groups, AMSGrad, AdamW, a missing gradient) keeps
+        ``Optimizer.step``."""
         opt = self.optimizers[0]
-        if self._adam_lists is None:
+        if not self._adam_lists:  # None: no state yet; (): not the plain case
             opt.step()
-            params = list(opt.param_groups[0]["params"])
-            self._adam_lists = (params, *([opt.state[p][k] for p in params] for k in ("exp_avg", "exp_avg_sq", "step")))
+            if self._adam_lists is None:
+                group = opt.param_groups[0]
+                params = list(group["params"])
+                plain = (len(opt.param_groups) == 1 and not group["amsgrad"] and not group["differentiable"]
+                         and not group.get("decoupled_weight_decay", False) and all(p.grad is not None for p in params))
+                self._adam_lists = ((params, *([opt.state[p][k] for p in params] for k in ("exp_avg", "exp_avg_sq", "step")))
+                                    if plain else ())
             return
         params, exp_avgs, exp_avg_sqs, steps = self._adam_lists
         group = opt.param_groups[0]

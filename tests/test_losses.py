@@ -93,6 +93,30 @@ def test_hand_written_update_matches_sacloss(activation):
             assert _rel(p.grad, gr) < gtol, (dtype, p.shape, _rel(p.grad, gr))
 
 
+@pytest.mark.parametrize("obs_dim, act_dim, hidden, activation",
+                         [(7, 3, (32,), "silu"), (9, 1, (16, 24, 8), "gelu"), (5, 4, (16, 8), "elu")])
+def test_hand_written_update_matches_sacloss_any_shape(obs_dim, act_dim, hidden, activation):
+    """The same equality in fp32 for other observation and action sizes and other depths (a car with another
+    state estimate, another network), not only the default 129 / 2 / 2 x 256."""
+    from losses.networks import make_actor_critic
+    from losses.sac import FastSACLoss, batch_tensors
+    from losses.sac_grads import SACGrads
+    from tests.batches import random_batch
+
+    torch.manual_seed(0)
+    actor, qnet = make_actor_critic(obs_dim, act_dim, hidden, activation)
+    loss = FastSACLoss(actor, qnet, gamma=0.96, alpha_init=0.7, activation=activation)
+    td = random_batch(32, obs_dim, act_dim)
+    ref, params, g_ref = _sacloss_and_grads(loss, td)
+    torch.manual_seed(1)
+    out = SACGrads(loss, None)(*batch_tensors(td))
+    for k, v in zip(NAMES, out[1:]):
+        assert torch.allclose(v, ref[k].detach(), rtol=1e-5, atol=1e-5), (k, float(v), float(ref[k]))
+    for gr, p in zip(g_ref, params):
+        assert p.grad is not None and p.grad.shape == gr.shape
+        assert _rel(p.grad, gr) < 1e-4, (p.shape, _rel(p.grad, gr))
+
+
 def test_compiled_update_matches_sacloss():
     """sac.compile: the torch.compile'd update (bf16) gives SACLoss's losses and gradients within the bf16
     tolerance of the eager one (inductor rounds its fused intermediates less often than eager bf16 does)."""
@@ -116,9 +140,11 @@ def test_compiled_update_matches_sacloss():
         assert _rel(p.grad, gr) < 1e-1, (p.shape, _rel(p.grad, gr))
 
 
-def test_updater_adam_is_torch_adam():
+@pytest.mark.parametrize("amsgrad", [False, True])
+def test_updater_adam_is_torch_adam(amsgrad):
     """The fast update's Adam step (torch's fused kernel on cached state lists) leaves the same parameters and
-    optimizer state as ``torch.optim.Adam(fused=True).step()``, also after a resume (``load_state_dict``)."""
+    optimizer state as ``torch.optim.Adam(fused=True).step()``, also after a resume (``load_state_dict``) and a
+    change of the learning rate; an optimizer it was not written for (AMSGrad) keeps ``Optimizer.step``."""
     import copy
 
     from torchrl.objectives import SoftUpdate
@@ -134,17 +160,21 @@ def test_updater_adam_is_torch_adam():
         actor, qnet = make_actor_critic(OBS_DIM, ACT_DIM, HIDDEN)
         return FastSACLoss(actor, qnet, gamma=0.96, alpha_init=0.7)
 
-    batches = [batch_tensors(random_batch(64, seed=i)) for i in range(4)]
+    batches = [batch_tensors(random_batch(64, seed=i)) for i in range(5)]
     loss_ref, loss = make(), make()
     grads = SACGrads(loss_ref, torch.bfloat16)
     params_ref = [p for n in ("actor_network_params", "qvalue_network_params")
                   for p in getattr(loss_ref, n).values(True, True)] + [loss_ref.log_alpha]
-    opt_ref = torch.optim.Adam(params_ref, lr=3e-4, fused=True)
+    opt_ref = torch.optim.Adam(params_ref, lr=3e-4, fused=True, amsgrad=amsgrad)
     soft_ref = SoftUpdate(loss_ref, tau=0.005)
     up = SACUpdater(loss, lr=3e-4, tau=0.005)
+    up.optimizers[0].param_groups[0]["amsgrad"] = amsgrad
     for i, b in enumerate(batches):
         if i == 2:  # a resume: the state is replaced by a copy of itself
             up.load_state_dict(copy.deepcopy(up.state_dict()))
+        if i == 3:  # a new learning rate, as a scheduler would set it
+            for opt in (opt_ref, up.optimizers[0]):
+                opt.param_groups[0]["lr"] = 1e-4
         torch.manual_seed(i)
         grads(*b)
         opt_ref.step()
@@ -157,7 +187,7 @@ def test_updater_adam_is_torch_adam():
         assert torch.equal(p, q)
     sd, sd_ref = up.optimizers[0].state_dict()["state"], opt_ref.state_dict()["state"]
     for k in sd_ref:
-        for name in ("step", "exp_avg", "exp_avg_sq"):
+        for name in ("step", "exp_avg", "exp_avg_sq") + (("max_exp_avg_sq",) if amsgrad else ()):
             assert torch.equal(sd[k][name], sd_ref[k][name]), (k, name)
 
 
