@@ -59,7 +59,7 @@ class RLConfig:
     e2e_speed_min: float
     e2e_alpha: tuple[float, float]  # speed curriculum range
     e2e_alpha_step: float
-    e2e_clean_laps: int  # consecutive clean laps per curriculum step
+    e2e_clean_laps: int  # consecutive laps without a boundary violation per curriculum step
     n_points: int  # J
     horizon: float  # m
     progress_gain: float  # lambda
@@ -98,7 +98,7 @@ class Curricula:
 
     psi_filter: float
     alpha: float
-    clean_streak: int = 0
+    clean_streak: int = 0  # laps in a row without a boundary violation (the E2E speed curriculum's count)
     laps: int = 0
     violations: int = 0
     driven_s: float = 0.0  # driving time so far (RL steps and recoveries), across resumes
@@ -261,16 +261,18 @@ class RacingEnv(gym.Env):
         return tick
 
     def _on_lap(self, tick: Tick) -> None:
-        """A lap ended: the curricula move after a successful lap (no violation, no heading-filter
-        stop: ``lap.clean``): psi_filter widens by epsilon, the E2E speed limit rises after
-        ``e2e_clean_laps`` of them in a row. A deployment (``frozen``) changes nothing."""
+        """A lap ended: psi_filter widens by epsilon after a successful lap (no violation, no heading-filter
+        stop: ``lap.clean``); the E2E speed limit rises after ``e2e_clean_laps`` laps in a row without a
+        track-boundary violation (the paper's rule: a heading-filter stop does not break that streak; counting
+        only successful laps held alpha at its start for all 82 minutes of an E2E run whose every lap had a
+        filter stop, RESULTS.md). A deployment (``frozen``) changes nothing."""
         cur, c = self.curricula, self.cfg
         lap = tick.lap
         if not self.frozen:
             cur.laps += 1
             if lap.clean:
                 cur.psi_filter = min(cur.psi_filter + c.psi_filter_step, c.psi_filter[1])
-            cur.clean_streak = cur.clean_streak + 1 if lap.clean else 0
+            cur.clean_streak = cur.clean_streak + 1 if lap.violations == 0 else 0
             if c.mode == "e2e" and cur.clean_streak >= c.e2e_clean_laps:
                 cur.alpha = min(cur.alpha + c.e2e_alpha_step, c.e2e_alpha[1])
                 cur.clean_streak = 0

@@ -40,14 +40,17 @@ def test_the_heading_filter_widens_only_after_a_successful_lap(env, tmp_path):
     assert env.curricula.psi_filter == pytest.approx(math.pi / 2)
 
 
-def test_the_e2e_speed_curriculum_counts_successful_laps_only():
+def test_the_e2e_speed_curriculum_counts_laps_without_a_boundary_violation():
+    """The paper: alpha rises "as soon as the agent completes three consecutive laps without track-boundary
+    violation"; a heading-filter stop does not break the streak (psi_filter's rule is stricter, above)."""
     e2e = make_rl_env(default_config(["controller=none"]), seed=0)
     e2e.curricula = Curricula(PSI0, 1.0)
-    for tick in [lap(), lap(), lap(filter_stops=1), lap(), lap()]:  # the filter stop breaks the streak
+    for tick in [lap(), lap(), lap(violations=1), lap(filter_stops=1), lap(filter_stops=2)]:  # the violation breaks it
         e2e._on_lap(tick)
     assert e2e.curricula.alpha == 1.0 and e2e.curricula.clean_streak == 2
-    e2e._on_lap(lap())
-    assert e2e.curricula.alpha == 1.5
+    assert e2e.curricula.psi_filter == pytest.approx(PSI0 + 2 * EPS)  # widened by the two successful laps only
+    e2e._on_lap(lap(filter_stops=1))
+    assert e2e.curricula.alpha == 1.5 and e2e.curricula.clean_streak == 0
 
 
 def test_a_deployment_freezes_the_curricula_and_counts_filter_stops(tmp_path):
