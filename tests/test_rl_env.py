@@ -197,7 +197,7 @@ def test_curricula_widen_after_laps_and_clip(c_track, turbo):
     lo, hi = cfg.psi_filter
 
     class FakeLap:
-        clean, standing_start, time, max_speed = True, False, 10.0, 5.0
+        clean, violations, standing_start, time, max_speed = True, 0, False, 10.0, 5.0
 
     class FakeTick:
         lap = FakeLap()
@@ -207,12 +207,12 @@ def test_curricula_widen_after_laps_and_clip(c_track, turbo):
         env._on_lap(FakeTick())
         assert cur.psi_filter == pytest.approx(min(lo + 0.05 * k, hi))
     assert cur.alpha == pytest.approx(2.0)  # +0.5 after every three consecutive clean laps
-    FakeLap.clean = False
+    FakeLap.clean, FakeLap.violations = False, 1
     env._on_lap(FakeTick())
-    FakeLap.clean = True
+    FakeLap.clean, FakeLap.violations = True, 0
     env._on_lap(FakeTick())
     env._on_lap(FakeTick())
-    assert cur.alpha == pytest.approx(2.0)  # the streak restarted after the dirty lap
+    assert cur.alpha == pytest.approx(2.0)  # the streak restarted after the lap with a violation
     for _ in range(100):
         env._on_lap(FakeTick())
     assert cur.psi_filter == pytest.approx(hi) and cur.alpha == pytest.approx(7.0)
