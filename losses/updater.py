@@ -65,18 +65,16 @@ class SACUpdater:
                 opt.zero_grad(set_to_none=True)
             out = self.loss(batch)
             (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
-        else:  # SACGrads writes every trainable tensor's .grad: nothing to zero
-            out = self.grads(*(batch_tensors(batch) if isinstance(batch, TensorDict) else batch))
-        if self.mode == "torchrl":
             for opt in self.optimizers:
                 opt.step()
-        else:
-            self._adam_step()
-        with torch.no_grad():
-            if self.mode == "torchrl":
+            with torch.no_grad():
                 self.target_updater.step()
-            else:
-                torch._foreach_lerp_(self._tgt, self._src, self.tau)
+            return out
+        # SACGrads writes every trainable tensor's .grad: nothing to zero
+        out = self.grads(*(batch_tensors(batch) if isinstance(batch, TensorDict) else batch))
+        self._adam_step()
+        with torch.no_grad():
+            torch._foreach_lerp_(self._tgt, self._src, self.tau)
         return out
 
     @torch.no_grad()

@@ -263,9 +263,8 @@ class RacingEnv(gym.Env):
     def _on_lap(self, tick: Tick) -> None:
         """A lap ended: psi_filter widens by epsilon after a successful lap (no violation, no heading-filter
         stop: ``lap.clean``); the E2E speed limit rises after ``e2e_clean_laps`` laps in a row without a
-        track-boundary violation (the paper's rule: a heading-filter stop does not break that streak; counting
-        only successful laps held alpha at its start for all 82 minutes of an E2E run whose every lap had a
-        filter stop, RESULTS.md). A deployment (``frozen``) changes nothing."""
+        track-boundary violation (the paper's rule: a heading-filter stop does not break that streak, or an agent
+        stopped once a lap would keep its starting speed limit for ever). A deployment (``frozen``) changes nothing."""
         cur, c = self.curricula, self.cfg
         lap = tick.lap
         if not self.frozen:

@@ -67,6 +67,15 @@ def _rel(a, b):
     return float((a - b).norm() / b.norm().clamp_min(1e-12))
 
 
+def _assert_like_sacloss(out, ref, params, g_ref, rtol: float, gtol: float, tag=None):
+    """SACGrads' losses (``out``) and the ``.grad`` it wrote against SACLoss's losses and autograd's gradients."""
+    for k, v in zip(NAMES, out[1:]):
+        assert torch.allclose(v, ref[k].detach(), rtol=rtol, atol=rtol), (tag, k, float(v), float(ref[k]))
+    for gr, p in zip(g_ref, params):
+        assert p.grad is not None and p.grad.shape == gr.shape and p.grad.dtype == torch.float32
+        assert _rel(p.grad, gr) < gtol, (tag, p.shape, _rel(p.grad, gr))
+
+
 @pytest.mark.parametrize("activation", ["relu", "elu", "tanh", "leaky_relu", "silu", "gelu"])
 def test_hand_written_update_matches_sacloss(activation):
     """SACGrads in fp32 equals TorchRL's SACLoss.forward + backward on a fixed batch: the same
@@ -86,11 +95,7 @@ def test_hand_written_update_matches_sacloss(activation):
     for dtype, rtol, gtol in ((None, 1e-5, 1e-4), (torch.bfloat16, 2e-2, 1e-1)):
         torch.manual_seed(1)
         out = SACGrads(loss, dtype)(*batch_tensors(td))
-        for k, v in zip(NAMES, out[1:]):
-            assert torch.allclose(v, ref[k].detach(), rtol=rtol, atol=rtol), (dtype, k, float(v), float(ref[k]))
-        for gr, p in zip(g_ref, params):
-            assert p.grad is not None and p.grad.shape == gr.shape and p.grad.dtype == torch.float32
-            assert _rel(p.grad, gr) < gtol, (dtype, p.shape, _rel(p.grad, gr))
+        _assert_like_sacloss(out, ref, params, g_ref, rtol, gtol, dtype)
 
 
 @pytest.mark.parametrize("obs_dim, act_dim, hidden, activation",
@@ -110,11 +115,7 @@ def test_hand_written_update_matches_sacloss_any_shape(obs_dim, act_dim, hidden,
     ref, params, g_ref = _sacloss_and_grads(loss, td)
     torch.manual_seed(1)
     out = SACGrads(loss, None)(*batch_tensors(td))
-    for k, v in zip(NAMES, out[1:]):
-        assert torch.allclose(v, ref[k].detach(), rtol=1e-5, atol=1e-5), (k, float(v), float(ref[k]))
-    for gr, p in zip(g_ref, params):
-        assert p.grad is not None and p.grad.shape == gr.shape
-        assert _rel(p.grad, gr) < 1e-4, (p.shape, _rel(p.grad, gr))
+    _assert_like_sacloss(out, ref, params, g_ref, 1e-5, 1e-4)
 
 
 def test_compiled_update_matches_sacloss():
@@ -134,10 +135,7 @@ def test_compiled_update_matches_sacloss():
     ref, params, g_ref = _sacloss_and_grads(loss, td)
     torch.manual_seed(1)
     out = SACGrads(loss, torch.bfloat16, compile=True)(*batch_tensors(td))
-    for k, v in zip(NAMES, out[1:]):
-        assert torch.allclose(v, ref[k].detach(), rtol=2e-2, atol=2e-2), (k, float(v), float(ref[k]))
-    for gr, p in zip(g_ref, params):
-        assert _rel(p.grad, gr) < 1e-1, (p.shape, _rel(p.grad, gr))
+    _assert_like_sacloss(out, ref, params, g_ref, 2e-2, 1e-1)
 
 
 @pytest.mark.parametrize("amsgrad", [False, True])
@@ -163,8 +161,11 @@ def test_updater_adam_is_torch_adam(amsgrad):
     batches = [batch_tensors(random_batch(64, seed=i)) for i in range(5)]
     loss_ref, loss = make(), make()
     grads = SACGrads(loss_ref, torch.bfloat16)
-    params_ref = [p for n in ("actor_network_params", "qvalue_network_params")
-                  for p in getattr(loss_ref, n).values(True, True)] + [loss_ref.log_alpha]
+    def trainable(ls):
+        return [p for n in ("actor_network_params", "qvalue_network_params")
+                for p in getattr(ls, n).values(True, True)] + [ls.log_alpha]
+
+    params_ref = trainable(loss_ref)
     opt_ref = torch.optim.Adam(params_ref, lr=3e-4, fused=True, amsgrad=amsgrad)
     soft_ref = SoftUpdate(loss_ref, tau=0.005)
     up = SACUpdater(loss, lr=3e-4, tau=0.005)
@@ -181,9 +182,7 @@ def test_updater_adam_is_torch_adam(amsgrad):
         soft_ref.step()
         torch.manual_seed(i)
         up.step(b)
-    got = [p for n in ("actor_network_params", "qvalue_network_params")
-           for p in getattr(loss, n).values(True, True)] + [loss.log_alpha]
-    for p, q in zip(got, params_ref):
+    for p, q in zip(trainable(loss), params_ref):
         assert torch.equal(p, q)
     sd, sd_ref = up.optimizers[0].state_dict()["state"], opt_ref.state_dict()["state"]
     for k in sd_ref:
