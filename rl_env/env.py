@@ -117,7 +117,8 @@ class EventLog:
     """Lap and violation events as CSV rows (written by the acting process, read by the main one)."""
 
     FIELDS = ("wall_time", "sim_time", "env_step", "event", "lap_time", "clean", "max_speed", "psi_filter", "alpha",
-              "scale", "change_steer", "change_speed")  # the last three: a safety-filter intervention
+              "scale", "change_steer", "change_speed",  # a safety-filter intervention
+              "violations", "filter_stops")  # a lap's boundary violations (by the agent or its recoveries) and filter stops
 
     def __init__(self, path: Path | None):
         self.path = Path(path) if path else None
@@ -277,7 +278,8 @@ class RacingEnv(gym.Env):
                 cur.clean_streak = 0
         self.events.write(wall_time=time.time(), sim_time=tick.state.t, env_step=self.env_steps, event="lap",
                           lap_time=f"{lap.time:.4f}", clean=int(lap.clean and not lap.standing_start),
-                          max_speed=f"{lap.max_speed:.3f}", psi_filter=f"{cur.psi_filter:.4f}", alpha=cur.alpha)
+                          max_speed=f"{lap.max_speed:.3f}", psi_filter=f"{cur.psi_filter:.4f}", alpha=cur.alpha,
+                          violations=lap.violations, filter_stops=lap.filter_stops)
         if self.curricula_file and not self.frozen:
             cur.save(self.curricula_file)
 
@@ -323,12 +325,18 @@ class RacingEnv(gym.Env):
         c = self.cfg
         t0, start = self.car.now(), self._tick
         controller = self.recovery
+        outside = not start.inside
         while True:
             t_prev = self.car.now()
             self._drive_until(self.car.now() + self._tick_dt, controller, add_residual=False, stats=stats,
                               speed_cap=c.recovery_speed_max)
             self.curricula.driven_s += self.car.now() - t_prev
             t = self._tick
+            if not t.inside and not outside:  # the recovery itself left the track: a crash on a real car
+                self.events.write(wall_time=time.time(), sim_time=self.car.now(), env_step=self.env_steps,
+                                  event="recovery_violation", psi_filter=f"{self.curricula.psi_filter:.4f}",
+                                  alpha=self.curricula.alpha)
+            outside = not t.inside
             if t.inside and abs(t.dpsi) < c.realign_heading and abs(t.d) < c.realign_offset:
                 return
             if self.budget_s is not None and self.curricula.driven_s >= self.budget_s:

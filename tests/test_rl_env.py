@@ -197,7 +197,7 @@ def test_curricula_widen_after_laps_and_clip(c_track, turbo):
     lo, hi = cfg.psi_filter
 
     class FakeLap:
-        clean, violations, standing_start, time, max_speed = True, 0, False, 10.0, 5.0
+        clean, violations, filter_stops, standing_start, time, max_speed = True, 0, 0, False, 10.0, 5.0
 
     class FakeTick:
         lap = FakeLap()
