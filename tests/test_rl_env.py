@@ -1,6 +1,7 @@
 """The racing RL env: action composition, observation, reward, terminals, curricula, state machine."""
 from __future__ import annotations
 
+import csv
 import dataclasses
 import math
 
@@ -13,7 +14,7 @@ from controllers.base import Controller
 from envs.car import Car
 from envs.sim import SimCar, SimEffects, VehicleParams
 from envs.sim import dynamics as dyn
-from rl_env.env import Curricula, RacingEnv, RLConfig
+from rl_env.env import Curricula, EventLog, RacingEnv, RLConfig
 from rl_env.factory import default_config, make_rl_config
 
 VEH = VehicleParams()
@@ -268,6 +269,20 @@ def test_hopeless_recovery_puts_a_simulated_car_back_on_the_line(c_track, turbo)
     env.reset()
     assert car.now() - t0 == pytest.approx(2.0, abs=0.1)  # tried for max_recovery_time, time went on
     assert env._tick.inside and abs(env._tick.d) < 0.05 and abs(env._tick.dpsi) < 0.05
+
+
+def test_a_recovery_that_leaves_the_track_is_logged(c_track, turbo, tmp_path):
+    """A boundary violation while the recovery drives is a crash on a real car too: events.csv names it
+    (it breaks E2E's streak like the agent's own, and is not an RL terminal)."""
+    env, car = make(c_track, turbo, base=Constant(0.0, 2.0), cfg=dataclasses.replace(RL, max_recovery_time=4.0),
+                    events=EventLog(tmp_path / "events.csv"))
+    env.reset()
+    car.x[dyn.PSI] += 1.2  # heading filter terminal, the car inside the track: the straight-driving stub leaves it
+    assert env.step(np.zeros(2))[2]
+    env.reset()
+    with open(tmp_path / "events.csv", newline="") as f:
+        kinds = [r["event"] for r in csv.DictReader(f)]
+    assert kinds[0] == "filter" and "recovery_violation" in kinds and "violation" not in kinds
 
 
 class UnplaceableCar(Car):
