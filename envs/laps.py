@@ -15,6 +15,7 @@ class Lap:
     max_speed: float
     standing_start: bool  # the first lap from standstill is not a flying lap
     filter_stops: int = 0  # heading-filter stops of the RL agent during the lap (each a recovery)
+    agent_violations: int = 0  # of ``violations``, those of the RL agent (terminals); the others were its recoveries'
 
     @property
     def time(self) -> float:
@@ -51,6 +52,7 @@ class LapCounter:
         self._t = t
         self._violations = 0
         self._filter_stops = 0
+        self._agent_violations = 0
         self._max_speed = 0.0
         self._outside = False
         self._standing = abs(speed) < 0.5
@@ -73,12 +75,13 @@ class LapCounter:
         lap = None
         if self._next > 0.0:
             lap = Lap(len(self.laps), self._t_start, t_cross, time.time(), self._violations, self._max_speed, self._standing,
-                      self._filter_stops)
+                      self._filter_stops, self._agent_violations)
             self.laps.append(lap)
         self._next += self.length
         self._t_start = t_cross
         self._violations = 1 if self._outside else 0
         self._filter_stops = 0
+        self._agent_violations = 0
         self._max_speed = speed
         self._standing = abs(speed) < 0.5  # a lap started from (near) standstill is not a flying lap
         return lap
@@ -86,6 +89,11 @@ class LapCounter:
     def filter_stop(self) -> None:
         """The heading filter stopped the agent during the current lap: the lap is not clean."""
         self._filter_stops += 1
+
+    def agent_violation(self) -> None:
+        """The RL agent's step ended in a boundary violation (a terminal) during the current lap; a violation in
+        the step that also completed a lap counts for the next one."""
+        self._agent_violations += 1
 
     @property
     def progress(self) -> float:

@@ -98,7 +98,7 @@ class Curricula:
 
     psi_filter: float
     alpha: float
-    clean_streak: int = 0  # laps in a row without a boundary violation (the E2E speed curriculum's count)
+    clean_streak: int = 0  # laps in a row without the agent's boundary violation (the E2E speed curriculum's count)
     laps: int = 0
     violations: int = 0
     driven_s: float = 0.0  # driving time so far (RL steps and recoveries), across resumes
@@ -263,16 +263,18 @@ class RacingEnv(gym.Env):
 
     def _on_lap(self, tick: Tick) -> None:
         """A lap ended: psi_filter widens by epsilon after a successful lap (no violation, no heading-filter
-        stop: ``lap.clean``); the E2E speed limit rises after ``e2e_clean_laps`` laps in a row without a
-        track-boundary violation (the paper's rule: a heading-filter stop does not break that streak, or an agent
-        stopped once a lap would keep its starting speed limit for ever). A deployment (``frozen``) changes nothing."""
+        stop: ``lap.clean``); the E2E speed limit rises after ``e2e_clean_laps`` laps in a row in which the agent
+        had no track-boundary violation (the paper's rule, its violation being the state machine's terminal: a
+        heading-filter stop does not break that streak, nor does the recovery controller clipping a boundary while
+        the agent is switched off, or an agent stopped once a lap would keep its starting speed limit for ever;
+        docs/e2e_curriculum.md has the runs). A deployment (``frozen``) changes nothing."""
         cur, c = self.curricula, self.cfg
         lap = tick.lap
         if not self.frozen:
             cur.laps += 1
             if lap.clean:
                 cur.psi_filter = min(cur.psi_filter + c.psi_filter_step, c.psi_filter[1])
-            cur.clean_streak = cur.clean_streak + 1 if lap.violations == 0 else 0
+            cur.clean_streak = cur.clean_streak + 1 if lap.agent_violations == 0 else 0
             if c.mode == "e2e" and cur.clean_streak >= c.e2e_clean_laps:
                 cur.alpha = min(cur.alpha + c.e2e_alpha_step, c.e2e_alpha[1])
                 cur.clean_streak = 0
@@ -409,6 +411,7 @@ class RacingEnv(gym.Env):
         terminated = stats.violation or stats.heading
         cur = self.curricula
         if stats.violation:
+            self.monitor.laps.agent_violation()
             if not self.frozen:
                 cur.violations += 1
                 cur.psi_filter = max(cur.psi_filter - self.cfg.psi_filter_step, self.cfg.psi_filter[0])

@@ -18,9 +18,12 @@ EPS = 0.05
 PSI0 = math.pi / 6
 
 
-def lap(violations: int = 0, filter_stops: int = 0) -> SimpleNamespace:
-    """A tick that completes a lap with the given faults."""
-    return SimpleNamespace(lap=Lap(0, 0.0, 10.0, 0.0, violations, 8.0, False, filter_stops), state=SimpleNamespace(t=10.0))
+def lap(violations: int = 0, filter_stops: int = 0, agent: int | None = None) -> SimpleNamespace:
+    """A tick that completes a lap with the given faults; ``agent`` of the ``violations`` were the agent's
+    (default: all), the others its recoveries'."""
+    agent = violations if agent is None else agent
+    return SimpleNamespace(lap=Lap(0, 0.0, 10.0, 0.0, violations, 8.0, False, filter_stops, agent),
+                           state=SimpleNamespace(t=10.0))
 
 
 @pytest.fixture(scope="module")
@@ -51,6 +54,10 @@ def test_the_e2e_speed_curriculum_counts_laps_without_a_boundary_violation():
     assert e2e.curricula.psi_filter == pytest.approx(PSI0 + 2 * EPS)  # widened by the two successful laps only
     e2e._on_lap(lap(filter_stops=1))
     assert e2e.curricula.alpha == 1.5 and e2e.curricula.clean_streak == 0
+    # the recovery controller clipping a boundary while the agent is switched off is not the agent's violation
+    for tick in [lap(violations=1, filter_stops=1, agent=0), lap(violations=2, filter_stops=2, agent=0), lap()]:
+        e2e._on_lap(tick)
+    assert e2e.curricula.alpha == 2.0 and e2e.curricula.psi_filter == pytest.approx(PSI0 + 3 * EPS)
 
 
 def test_a_deployment_freezes_the_curricula_and_counts_filter_stops(tmp_path):

@@ -120,6 +120,7 @@ def test_violation_is_terminal_with_penalty_then_recovery_starts_a_new_episode(c
     psi0 = env.curricula.psi_filter = 0.8
     _, r, term, _, info = env.step(np.zeros(2))
     assert term and r == -10.0 and info["violation"]
+    assert env.monitor.laps._agent_violations == 1  # the agent's, for E2E's speed curriculum
     assert env.curricula.psi_filter == pytest.approx(psi0 - 0.05)
     steps, t0 = env.env_steps, car.now()
     obs, _ = env.reset()  # the base controller drives back; no RL steps meanwhile
@@ -198,7 +199,7 @@ def test_curricula_widen_after_laps_and_clip(c_track, turbo):
     lo, hi = cfg.psi_filter
 
     class FakeLap:
-        clean, violations, filter_stops, standing_start, time, max_speed = True, 0, 0, False, 10.0, 5.0
+        clean, violations, agent_violations, filter_stops, standing_start, time, max_speed = True, 0, 0, 0, False, 10.0, 5.0
 
     class FakeTick:
         lap = FakeLap()
@@ -208,9 +209,9 @@ def test_curricula_widen_after_laps_and_clip(c_track, turbo):
         env._on_lap(FakeTick())
         assert cur.psi_filter == pytest.approx(min(lo + 0.05 * k, hi))
     assert cur.alpha == pytest.approx(2.0)  # +0.5 after every three consecutive clean laps
-    FakeLap.clean, FakeLap.violations = False, 1
+    FakeLap.clean, FakeLap.violations, FakeLap.agent_violations = False, 1, 1
     env._on_lap(FakeTick())
-    FakeLap.clean, FakeLap.violations = True, 0
+    FakeLap.clean, FakeLap.violations, FakeLap.agent_violations = True, 0, 0
     env._on_lap(FakeTick())
     env._on_lap(FakeTick())
     assert cur.alpha == pytest.approx(2.0)  # the streak restarted after the lap with a violation
@@ -283,6 +284,7 @@ def test_a_recovery_that_leaves_the_track_is_logged(c_track, turbo, tmp_path):
     with open(tmp_path / "events.csv", newline="") as f:
         kinds = [r["event"] for r in csv.DictReader(f)]
     assert kinds[0] == "filter" and "recovery_violation" in kinds and "violation" not in kinds
+    assert env.monitor.laps._violations >= 1 and env.monitor.laps._agent_violations == 0
 
 
 class UnplaceableCar(Car):
