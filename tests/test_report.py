@@ -15,6 +15,7 @@ import yaml
 from envs.laps import Lap
 from pipeline.reporting.sweep_report import report
 from pipeline.runs.protocol import deployment_metrics
+from rl_env.env import EventLog
 
 CLEAN = 3  # deploy_cfg.clean_laps of the hand-made runs
 
@@ -156,6 +157,21 @@ def test_ablation_window_covers_the_last_minutes_of_driving_across_batteries(tmp
     assert (tmp_path / "out" / "training_c_track_turbo.png").is_file()
     # the runs table: each run's training laps and violations over all its batteries (events.csv)
     assert row(md, "hdra")[7:9] == ["4", "2"] and row(md, "td1")[7:9] == ["1", "1"]
+    assert row(md, "hdra")[9] == "—"  # an events.csv from before recoveries' violations were logged
+
+
+def test_runs_table_counts_the_recoveries_violations_apart(tmp_path):
+    """A recovery that leaves the track is a crash too, but not the agent's training violation."""
+    root = tmp_path / "sweep"
+    batteries = [{"number": 1, "track": "c_track", "driven_before_s": 0.0, "driven_after_s": 120.0, "wall_start": 100.0}]
+    run = make_run(root, "e2e", config("none", seed=0), batteries=batteries)
+    rows = [("lap", 1), ("violation", ""), ("recovery_violation", ""), ("recovery_violation", ""), ("lap", 2)]
+    with open(run / "events.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, EventLog.FIELDS)
+        w.writeheader()
+        for k, (event, violations) in enumerate(rows):
+            w.writerow({"wall_time": 101.0 + k, "sim_time": 10.0 * k, "event": event, "violations": violations})
+    assert row(report(root, tmp_path / "out"), "e2e")[7:10] == ["2", "1", "2"]
 
 
 def test_ablation_row_gives_the_seed_range_and_the_time_to_the_first_clean_lap(tmp_path):

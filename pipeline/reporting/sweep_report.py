@@ -29,13 +29,15 @@ def sweep_command(root: Path) -> str | None:
 
 def runs_table(root: Path, runs: list[Run], labels: dict[Path, str]) -> str:
     lines = ["| run | status | arm | track | tires | seed | T [min] | training laps | training violations | "
-             "safety (train / deploy) | interventions | wall [min] | note |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "recovery violations | safety (train / deploy) | interventions | wall [min] | note |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in runs:
         c, s = r.config, r.summary
         t = s.get("train", {})
         events = r.events()
-        laps, violations, interventions = (sum(e["event"] == kind for e in events) for kind in ("lap", "violation", "safety"))
+        laps, violations, interventions, recovery = (sum(e["event"] == kind for e in events)
+                                                     for kind in ("lap", "violation", "safety", "recovery_violation"))
+        logs_recovery = bool(events) and "violations" in events[0]  # events.csv has logged them since ef8802f
         guard = s.get("safety", {"train": "heading", "deploy": "heading"}) if c else None
         if r.failure:
             note = f"{r.failure['error']}: {r.failure['message'].splitlines()[0][:160] if r.failure['message'] else ''}"
@@ -46,6 +48,7 @@ def runs_table(root: Path, runs: list[Run], labels: dict[Path, str]) -> str:
         lines.append(f"| {r.path.relative_to(root) if r.path != root else '.'} | {r.status} | {labels.get(r.path, '—')} | "
                      f"{c.get('track', {}).get('name', '—')} | {c.get('tires', {}).get('name', '—')} | {c.get('seed', '—')} | "
                      f"{fmt(t.get('minutes_driven'), 1)} | {laps if events else '—'} | {violations if events else '—'} | "
+                     f"{recovery if logs_recovery else '—'} | "
                      f"{guard['train'] + ' / ' + guard['deploy'] if guard else '—'} | {interventions if events else '—'} | "
                      f"{fmt(t['wall_s'] / 60 if 'wall_s' in t else None, 1)} | "
                      f"{note.replace('|', '/')} |")
