@@ -2,7 +2,7 @@
 
     python -m pipeline.report sweeps/seeds/<time> [--out DIR] [--window-min 3] [--title ...] [--reading FILE]
     python -m pipeline.report sweeps/*/<time> --out docs/results --markdown RESULTS.md --reading docs/results_reading.md
-    python -m pipeline.report docs/results/sweeps_seeds sweeps/controllers/<time> --out docs/results ...  # a committed report as it is
+    python -m pipeline.report docs/results/sweeps_safety sweeps/controllers/<time> --out docs/results ...  # a committed report as it is
 
 Reads every run directory under the sweep directory (``pipeline.runs``) and writes into ``--out``
 (default ``<sweep dir>/report``) ``report.md`` (also printed) and the figures it links; with
