@@ -15,7 +15,7 @@ class Lap:
     max_speed: float
     standing_start: bool  # the first lap from standstill is not a flying lap
     filter_stops: int = 0  # heading-filter stops of the RL agent during the lap (each a recovery)
-    agent_violations: int = 0  # of ``violations``, those of the RL agent (terminals); the others were its recoveries'
+    agent_violations: int = 0  # the RL agent's violations (its terminals); ``violations`` counts every exit, recoveries' too
 
     @property
     def time(self) -> float:
