@@ -1,7 +1,6 @@
 """End-to-end training through the Hydra entry point: learning on an easy setting, and resume."""
 from __future__ import annotations
 
-import csv
 import json
 import math
 import subprocess
@@ -25,18 +24,11 @@ def train(*overrides, timeout=600):
     return out
 
 
-def mean_flying_lap(laps_csv) -> float:
-    with open(laps_csv) as f:
-        times = [float(r["lap_time"]) for r in csv.DictReader(f) if r["standing_start"] == "0"]
-    assert len(times) >= 3
-    return sum(times) / len(times)
-
-
 def test_short_training_learns_to_beat_a_slow_base_controller(tmp_path):
     """Easy setting: PP at 60 % of the planned speed, a small steering residual. Three minutes of
-    driving are enough for the residual policy to learn to add speed where it can: its deployment
-    laps (all flying laps; an occasional clipped corner is recovered from) are much faster than the
-    base controller's and than those of the untrained policy."""
+    driving are enough for the residual policy to learn to add speed where it can: through the
+    deployment protocol (its clean laps' t_mean; an occasional clipped corner is recovered from) it is
+    much faster than the base controller and than the untrained policy."""
     overrides = ["controller=pp", "controller.speed_scale=0.6", "rl.steer_residual=0.05", "minutes=3",
                  "deploy_cfg.clean_laps=3", "deploy_cfg.max_laps=10"]
     train(*overrides, f"hydra.run.dir={tmp_path}")
@@ -44,9 +36,10 @@ def test_short_training_learns_to_beat_a_slow_base_controller(tmp_path):
     assert s["train"]["updates"] > 1000 and s["train"]["env_steps"] > 500
     assert 2.9 < s["train"]["minutes_driven"] < 3.3
     assert s["baseline"]["complete"]
-    trained = mean_flying_lap(tmp_path / "deploy" / "laps.csv")
-    laps = (tmp_path / "deploy" / "laps.csv").read_text()
-    assert trained < 0.85 * s["baseline"]["t_mean"], (trained, s["baseline"], laps)
+    trained = json.loads((tmp_path / "deploy" / "summary.json").read_text())
+    why = (s["train"], (tmp_path / "deploy" / "laps.csv").read_text())
+    assert trained["complete"], why  # 3 clean laps within 10
+    assert trained["t_mean"] < 0.85 * s["baseline"]["t_mean"], (s["baseline"]["t_mean"], *why)
     for png in ("lap_time_vs_wall_time.png", "deploy/trajectory.png", "deploy/time_delta.png", "deploy/lap_times.png"):
         assert (tmp_path / png).is_file()
     # the same deployment with the untrained policy (its initial weights) is clearly slower
@@ -57,8 +50,9 @@ def test_short_training_learns_to_beat_a_slow_base_controller(tmp_path):
     untrained.mkdir()
     torch.save({"actor": actor.state_dict()}, untrained / "checkpoint.pt")
     deploy_trained(cfg, untrained, untrained / "checkpoint.pt", None)
-    before = mean_flying_lap(untrained / "deploy" / "laps.csv")
-    assert trained < 0.95 * before, (trained, before)
+    before = json.loads((untrained / "deploy" / "summary.json").read_text())
+    assert before["complete"]
+    assert trained["t_mean"] < 0.95 * before["t_mean"], (before["t_mean"], *why)
 
 
 def test_resume_continues_counters_buffer_and_curricula(tmp_path):
