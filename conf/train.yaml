@@ -43,7 +43,9 @@ rl:                    # the environment side of the paper's hyperparameter tabl
   psi_filter_step: 0.05
   realign_heading: 0.2     # rad: a recovery hands back once the heading is this close to the raceline's ...
   realign_offset: 0.4      # m: ... and the car this close to it, inside the track
-  recovery_speed_max: 3.0  # m/s: recoveries drive at most this fast
+  recovery_speed_max: 3.0  # m/s: recoveries drive at most this fast ...
+  recovery_brake_step: 0.5 # m/s: ... braking to it no harder than a command this far under the car's speed
+  recovery_yaw_gain: 2.0   # yaw-rate feedback on the recovery's steering: catches the spin a braking turn starts
   max_recovery_time: 20.0  # s: then a simulated car is put back on the line, a real one stopped (run error)
 
 recovery:              # drives back to the raceline after a terminal where the base cannot: E2E (no base) and

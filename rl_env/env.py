@@ -71,6 +71,11 @@ class RLConfig:
     recovery_speed_max: float  # m/s: the recovery drives back at most this fast
     max_recovery_time: float  # s without realignment: a simulated car is put back on the line,
     #                                  a real one is stopped with an error (a person has to help)
+    # m/s: the recovery commands at most this far below the car's speed, so it brakes firmly but short of the
+    # tires' limit, where the load moved off the rear axle spins a turning car (controllers.recovery).
+    # The defaults here are the behaviour before the key existed (runs saved then); conf/train.yaml sets it.
+    recovery_brake_step: float = math.inf
+    recovery_yaw_gain: float = 0.0  # the recovery's yaw-rate feedback (controllers.recovery.YawRateFeedback)
 
     def __post_init__(self):
         if self.mode not in ("residual", "e2e"):
@@ -225,8 +230,9 @@ class RacingEnv(gym.Env):
 
     # --- the 40 Hz loop ------------------------------------------------------------------------------
     def _drive_until(self, t_end: float, controller: Controller | None, add_residual: bool, stats: StepStats,
-                     speed_cap: float = MAX_SPEED) -> None:
-        """Tick the controller at 40 Hz up to ``t_end``, adding the residual to its commands."""
+                     speed_cap: float = MAX_SPEED, brake_step: float = math.inf) -> None:
+        """Tick the controller at 40 Hz up to ``t_end``, adding the residual to its commands; without a residual
+        its speed is capped at ``speed_cap`` and commanded at most ``brake_step`` below the car's speed."""
         while self._next_tick < t_end - 1e-9:
             tick = self._observe(stats)
             if controller is not None:
@@ -236,7 +242,7 @@ class RacingEnv(gym.Env):
             elif add_residual:
                 cmd = (self._base_cmd[0] + self._residual[0], self._base_cmd[1] + self._residual[1])
             else:
-                cmd = (self._base_cmd[0], min(self._base_cmd[1], speed_cap))
+                cmd = (self._base_cmd[0], max(min(self._base_cmd[1], speed_cap), tick.state.v_x - brake_step))
             self._sent = (min(max(cmd[0], -MAX_STEER), MAX_STEER), min(max(cmd[1], 0.0), MAX_SPEED))
             self.car.send(*self._sent)
             self._next_tick += self._tick_dt
@@ -331,7 +337,7 @@ class RacingEnv(gym.Env):
         while True:
             t_prev = self.car.now()
             self._drive_until(self.car.now() + self._tick_dt, controller, add_residual=False, stats=stats,
-                              speed_cap=c.recovery_speed_max)
+                              speed_cap=c.recovery_speed_max, brake_step=c.recovery_brake_step)
             self.curricula.driven_s += self.car.now() - t_prev
             t = self._tick
             if not t.inside and not outside:  # the recovery itself left the track: a crash on a real car

@@ -18,6 +18,7 @@ from omegaconf import OmegaConf
 
 import controllers
 from controllers.base import Controller
+from controllers.recovery import YawRateFeedback
 from envs.car import Car
 from envs.sim import TireParams, VehicleParams
 from envs.tracks import Track
@@ -197,6 +198,8 @@ def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=No
     recovery = make_recovery(c, world.controller, world.track, world.vehicle, world.tires)
     rl, mode = rl_config(c), safety_mode(c)
     s = safety_config(c) if mode == "model" else None
-    return RacingEnv(world.car, world.track, world.controller, recovery, rl, EventLog(events), gate,
+    # the filter predicts the plain controller; the car is driven back with the yaw-rate loop on top
+    driver = YawRateFeedback(recovery, world.vehicle.wheelbase, rl.recovery_yaw_gain)
+    return RacingEnv(world.car, world.track, world.controller, driver, rl, EventLog(events), gate,
                      curricula, curricula_file, budget_s, frozen, heading_filter=mode != "none",
                      safety=make_safety_filter(c, s, world, recovery, rl) if s is not None else None, safety_cfg=s)

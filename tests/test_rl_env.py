@@ -168,9 +168,9 @@ def test_pursuit_bases_recover_themselves_and_ftg_hands_over_to_the_raceline_con
     """FTG only reacts to the LiDAR: turned around, it drives the track the wrong way round and would
     never realign, so the recovery controller (PP) drives back for it; PP and MAP drive back themselves."""
     env = composed_env("controller=map")
-    assert env.recovery is env.base
+    assert env.recovery.inner is env.base  # wrapped in the yaw-rate feedback (controllers.recovery)
     env = composed_env("controller=ftg")
-    assert env.recovery is not env.base and env.recovery.uses_raceline
+    assert env.recovery.inner is not env.base and env.recovery.uses_raceline
     env.reset(seed=0)
     for _ in range(60):
         env.step(np.zeros(2))

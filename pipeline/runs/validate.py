@@ -157,12 +157,12 @@ def check_init_from(cfg: Mapping) -> None:
 def check_rl(cfg: Mapping) -> None:
     for key, rule in (("rl_rate_hz", "env steps per second of driving"), ("control_rate_hz", "controller ticks per second"),
                       ("horizon", "m of raceline in the observation"), ("e2e_alpha_step", "speed curriculum step"),
-                      ("recovery_speed_max", "m/s"), ("max_recovery_time", "s")):
+                      ("recovery_speed_max", "m/s"), ("max_recovery_time", "s"), ("recovery_brake_step", "m/s")):
         number(cfg, f"rl.{key}", lambda v: v > 0, f"> 0 ({rule})")
     number(cfg, "rl.n_points", lambda v: v >= 1, ">= 1 (raceline points in the observation)", integer=True)
     number(cfg, "rl.e2e_clean_laps", lambda v: v >= 1, ">= 1 (clean laps per curriculum step)", integer=True)
     for key in ("steer_residual", "e2e_steer", "e2e_speed_min", "penalty", "progress_gain", "psi_filter_step",
-                "realign_heading", "realign_offset"):
+                "realign_heading", "realign_offset", "recovery_yaw_gain"):
         number(cfg, f"rl.{key}", lambda v: v >= 0, ">= 0")
     pair(cfg, "rl.speed_residual", "min, max m/s")
     pair(cfg, "rl.e2e_alpha", "start, end")
