@@ -4,7 +4,9 @@ After a boundary violation or a heading-filter stop the car is often at speed, t
 and already rotating, and the recovery brakes it (to ``rl.recovery_speed_max``). Braking moves load off the
 rear axle, and a turning car that loses rear grip spins: in recorded recoveries the yaw rate grew from ~1 to
 ~3.5 rad/s with the steering at full counter-lock, and the car crossed the track and left it on the other
-side (``benchmarks/recovery.py``). Pure pursuit and MAP steer on geometry alone and cannot see this.
+side (BENCHMARKS.md, "Recovery after a terminal"). Pure pursuit and MAP steer on geometry alone and cannot see
+this. What it cannot save: a car already sliding sideways when the recovery takes over (after a late heading-filter
+stop) on a narrow track; in training runs the recoveries' violations did not drop measurably.
 
 The wrapper adds the yaw-rate loop of a stability controller to any raceline controller's steering:
 ``delta - gain * (r - r_asked) * wheelbase / v_x``, where ``r_asked = v_x tan(delta) / wheelbase`` is the yaw
