@@ -138,6 +138,9 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
         recovered, dropped = recover_buffer(rb, run_dir / "buffer")
         log.info("run_async: the buffer goes on in place with %d transitions%s", recovered,
                  f"; {dropped} half-written by a killed process dropped" if dropped else "")
+        # those transitions are (part of) the warm-up: the acting side runs ahead only for the rest, then waits for
+        # the trainer, which on a loaded machine may take longer to start than a short resumed battery lasts
+        counters.warmup_steps = max(counters.warmup_steps - recovered, 1)
     actor, _ = make_actor_critic(cfg.obs_dim, cfg.act_dim, cfg.sac.hidden, cfg.sac.activation)
     if resume_from is not None:
         st = load_checkpoint(resume_from, actor=actor)
