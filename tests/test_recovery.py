@@ -12,9 +12,9 @@ from benchmarks.recovery import run as random_action_recoveries
 from controllers.base import Controller
 from controllers.recovery import YawRateFeedback
 from envs.car import CarState
-from tests.test_rl_env import RL, Constant, make
+from tests.test_rl_env import RL, VEH, Constant, make
 
-WHEELBASE = 0.307
+WHEELBASE = VEH.wheelbase  # the default car's (envs.sim.VehicleParams)
 
 
 def state(v_x: float, yaw_rate: float) -> CarState:
