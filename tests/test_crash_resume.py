@@ -4,6 +4,7 @@ the run goes on to the end of its plan, its interrupted battery to the same driv
 every transition written before each kill; a second run on a directory in use is refused."""
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import random
@@ -27,7 +28,7 @@ HOLD_BACK = 9 + 3  # transitions the write transforms hold at any time (HDRA: N 
 SEED = 20261216
 
 
-def kill_plan(seed: int = SEED) -> list[tuple[str, str, float]]:
+def kill_plan(seed: int = SEED, full: bool = True) -> list[tuple[str, str, float]]:
     """The seeded chain of kills of one run: the main process, the acting process and the whole group
     in warm-up (the first steps after a start) and in training, in random order, with the trainer
     killed in the warm-up of one start (that start then drives on with the base controller until the
@@ -43,7 +44,14 @@ def kill_plan(seed: int = SEED) -> list[tuple[str, str, float]]:
     end = [("trainer", "training", rng.uniform(25, 45))] + [(kind, "end of battery", rng.uniform(5, 12))
                                                             for kind in ("main", "group")]
     deployment = [(kind, "deployment", rng.uniform(0.0, 0.8)) for kind in ("group", "main")]
-    return battery + end + deployment
+    plan = battery + end + deployment
+    if full:
+        return plan
+    # the suite's chain: each process kind killed once in the battery, covering the most kill points (warm-up,
+    # training, end of battery; then the earliest), in the plan's order, and both deployment kills
+    options = [[k for k in plan[:-2] if k[0] == kind] for kind in ("main", "acting", "group", "trainer")]
+    kept = max(itertools.product(*options), key=lambda c: (len({k[1] for k in c}), -sum(map(plan.index, c))))
+    return [k for k in plan if k in kept] + deployment
 
 
 def start(run_dir: Path, *overrides: str) -> subprocess.Popen:
@@ -148,15 +156,17 @@ def recovered_buffer(hydra_dir: Path, proc: subprocess.Popen, timeout: float = 9
 
 
 def test_a_run_killed_again_and_again_resumes_to_the_end_with_its_transitions(tmp_path, request):
-    """One run, killed by SIGKILL 12 times (the seeded plan: each process kind in warm-up and in
-    training, the main process and the group at the end of the battery and in the deployment), each
-    time resumed: it ends done, its battery driven to the same budget, with every transition written
-    before a kill in the buffer of the next start."""
+    """One run, killed by SIGKILL again and again (the seeded plan: each process kind in the battery and
+    the main process and the group in the deployment: 6 kills; with CRASH_CHAIN=full the soak's 12, each kind in
+    warm-up and in training, the main process and the group at the end of the battery too), each time resumed: it
+    ends done, its battery driven to the same budget, with every transition written before a kill in the buffer of
+    the next start."""
     run_dir = tmp_path / "run"
     proc, hydra_dir, starts, kills, log = start(run_dir), run_dir, 1, [], [f"seed {SEED}"]
     request.config.fault_injection_log = log  # listed in the terminal summary (tests/conftest.py)
     in_buffer = 0  # transitions the buffer of the current start began with
-    for kind, point, at in kill_plan():
+    plan = kill_plan(full=os.environ.get("CRASH_CHAIN") == "full")
+    for kind, point, at in plan:
         reached, started = reach(proc, run_dir, hydra_dir, point, at)
         if not reached:
             log.append(f"{kind:7s} at {point} {at:.1f}: not reached (its stage ended first)")
@@ -188,7 +198,7 @@ def test_a_run_killed_again_and_again_resumes_to_the_end_with_its_transitions(tm
     out = finish(proc)
     summary = read_summary(run_dir)
     assert proc.returncode == 0 and summary["status"] == "done", out[-4000:] + "\n".join(log)
-    assert len(kills) >= 12, "\n".join(log)
+    assert len(kills) == len(plan), "\n".join(log)
     assert not summary["pending"] and "battery_in_progress" not in summary
     assert len(summary["interruptions"]) == sum(kind != "trainer" for kind, _ in kills), "\n".join(log)
     assert [b["number"] for b in summary["batteries"]] == [1]

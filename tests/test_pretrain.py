@@ -15,6 +15,9 @@ from tensordict import TensorDict
 
 from collectors.buffer import StreamWriter, make_replay_buffer, make_write_transforms
 from envs.world import ConfigError, make_tires
+from pipeline.learner.checkpoint import check_networks, load_checkpoint
+from pipeline.learner.trainer import build_learner
+from pipeline.runs.runner import learner_config
 from rl_env.domains import DomainRandomisedEnv, DomainRanges, track_pool
 from rl_env.factory import default_config
 
@@ -128,11 +131,16 @@ def test_a_tiny_pretraining_run_resumes_exports_and_starts_an_on_board_run(tmp_p
     assert json.loads(exported.with_suffix(".provenance.json").read_text())["tracks"] == record["tracks"]
     learner = json.loads((run / "provenance.json").read_text())
     assert learner["wall_s"] > record["wall_s"]  # the resumed run's wall time adds to the first's
-    # an on-board run starts from it, and it deploys zero-shot on a held-out track
-    out = subprocess.run([sys.executable, "-m", "pipeline.train", f"init_from={exported}", "minutes=0.3", "deploy=false",
-                          "baseline=false", f"hydra.run.dir={tmp_path / 'board'}"], capture_output=True, text=True,
-                         timeout=300)
-    assert out.returncode == 0 and "networks and entropy coefficient from" in out.stdout + out.stderr, out.stderr[-2000:]
+    # an on-board run's learner starts from it as init_from= loads it (the train config's networks, the trainer's
+    # load; a whole init_from run is tests/test_training.py's), and it deploys zero-shot on a held-out track
+    board = learner_config(default_config([f"init_from={exported}"]))
+    check_networks(exported, board.to_dict())
+    actor, loss, _ = build_learner(board)
+    load_checkpoint(exported, actor=actor, loss=loss)
+    for name, value in actor.state_dict().items():
+        assert torch.equal(value, state["actor"][name]), name
+    for name, value in loss.state_dict().items():  # critics, their targets and the entropy coefficient
+        assert torch.equal(value, state["loss"][name]), name
     out = subprocess.run([sys.executable, "-m", "pipeline.evaluate", f"policy={exported}", "track=y_track", "clean_laps=1",
                           "max_laps=2", f"hydra.run.dir={tmp_path / 'eval'}"], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
