@@ -5,6 +5,7 @@ same seeded residuals are also driven unfiltered, for the rear-axle violations i
 
     python -m benchmarks.safety [--steps 500] [--seed 0] [--json]
     python -m benchmarks.safety --steps 1500 --seeds 0 1 2 --horizon 0.8 --backup-speed 0   # a variant's violations
+    python -m benchmarks.safety --steps 1200 --residual-scale 0 --budget-ms 100 [--margin 0.05]   # MAP alone
 
 The filter is single-threaded (Python plus serial numba kernels); the times are wall times per call.
 """
@@ -26,18 +27,20 @@ TICK, TICKS_PER_STEP = 0.025, 4  # 40 Hz base, 10 Hz RL
 
 
 def drive(steps: int, seed: int, filtered: bool, horizon: float = 1.2, backup_speed: float = SPEED_RESIDUAL[0],
-          budget_s: float = 0.005) -> dict:
-    """``steps`` RL steps of MAP + random residuals; a car that leaves the track is put back on the raceline."""
+          budget_s: float = 0.005, margin: float = 0.1, residual_scale: float = 1.0) -> dict:
+    """``steps`` RL steps of MAP + random residuals (times ``residual_scale``: 0 is MAP alone); a car that leaves
+    the track is put back on the raceline."""
     tires, vehicle = load_tires("turbo"), VehicleParams()
     track = load_track("c_track", tires=tires)
     base = make_controller({"name": "map"}, track, vehicle, "turbo")
-    sf = (SafetyFilter(track, vehicle, tires, base, base, horizon=horizon, backup=(0.0, backup_speed), budget_s=budget_s)
+    sf = (SafetyFilter(track, vehicle, tires, base, base, horizon=horizon, margin=margin, backup=(0.0, backup_speed),
+                       budget_s=budget_s)
           if filtered else None)  # by default as in a run (conf/safety/model.yaml, the slowest speed residual)
     car = SimCar(track, vehicle, tires, SimEffects(), lidar=None, seed=seed)
     rng = np.random.default_rng(seed)
     costs, violations, t, last = [], 0, car.now(), None
     for _ in range(steps):
-        residual = (STEER_RESIDUAL * rng.uniform(-1.0, 1.0), rng.uniform(*SPEED_RESIDUAL))
+        residual = (residual_scale * STEER_RESIDUAL * rng.uniform(-1.0, 1.0), residual_scale * rng.uniform(*SPEED_RESIDUAL))
         if sf is not None:
             t0 = time.perf_counter()
             residual = sf.filter(car.state(), residual, last).residual  # as the RL env: with the command sent last
@@ -72,20 +75,28 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="*", help="several seeds: only the violations, summed (a generous budget)")
     ap.add_argument("--horizon", type=float, default=1.2, help="s predicted")
     ap.add_argument("--backup-speed", type=float, default=SPEED_RESIDUAL[0], help="the fallback's speed residual [m/s]")
+    ap.add_argument("--margin", type=float, default=0.1, help="m the rear axle keeps to both boundaries")
+    ap.add_argument("--residual-scale", type=float, default=1.0, help="times the random residuals (0: MAP alone)")
+    ap.add_argument("--budget-ms", type=float, default=5.0, help="compute per step (wall time; more: load-independent)")
     args = ap.parse_args()
     if args.seeds:
-        kw = {"horizon": args.horizon, "backup_speed": args.backup_speed, "budget_s": 0.1}
-        print(json.dumps({"steps": args.steps, "seeds": args.seeds, **kw,
-                          "violations": sum(drive(args.steps, s, True, **kw)["violations"] for s in args.seeds),
-                          "violations_unfiltered": sum(drive(args.steps, s, False)["violations"] for s in args.seeds)}))
+        kw = {"horizon": args.horizon, "backup_speed": args.backup_speed, "budget_s": 0.1, "margin": args.margin}
+        scale = {"residual_scale": args.residual_scale}
+        print(json.dumps({"steps": args.steps, "seeds": args.seeds, **kw, **scale,
+                          "violations": sum(drive(args.steps, s, True, **kw, **scale)["violations"] for s in args.seeds),
+                          "violations_unfiltered": sum(drive(args.steps, s, False, **scale)["violations"]
+                                                       for s in args.seeds)}))
         return
-    out = {"steps": args.steps, "seed": args.seed, **drive(args.steps, args.seed, filtered=True, horizon=args.horizon,
-                                                          backup_speed=args.backup_speed),
-           "violations_unfiltered": drive(args.steps, args.seed, filtered=False)["violations"]}
+    kw = {"residual_scale": args.residual_scale}
+    out = {"steps": args.steps, "seed": args.seed, "margin": args.margin, **kw,
+           **drive(args.steps, args.seed, filtered=True, horizon=args.horizon, backup_speed=args.backup_speed,
+                   margin=args.margin, budget_s=args.budget_ms / 1000.0, **kw),
+           "violations_unfiltered": drive(args.steps, args.seed, filtered=False, **kw)["violations"]}
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"safety filter over {args.steps} RL steps of MAP + random residuals (C-track): "
+        print(f"safety filter over {args.steps} RL steps of MAP + {args.residual_scale:g} x random residuals (C-track, "
+              f"margin {args.margin:g} m): "
               f"median {out['median_ms']:.2f} ms, p99 {out['p99_ms']:.2f} ms, max {out['max_ms']:.2f} ms per step; "
               f"interventions {100 * out['intervention_rate']:.1f} %, fallbacks {100 * out['fallback_rate']:.1f} %, "
               f"timeouts {out['timeouts']}; violations {out['violations']} filtered, {out['violations_unfiltered']} unfiltered")
