@@ -35,7 +35,7 @@ def kill_plan(seed: int = SEED, full: bool = True) -> list[tuple[str, str, float
     next kill); then the trainer in training, the main process and the group at the end of the
     battery, and both again during the deployment (no child processes run then). Each entry: (process
     kind, kill point, steps after the start of the process group, or seconds left in the battery, or
-    seconds into the deployment)."""
+    seconds into the deployment). ``full=False``: the suite's 6 of these 12 (below)."""
     rng = random.Random(seed)
     battery = [(kind, point, rng.uniform(*span)) for kind in ("main", "acting", "group")
                for point, span in (("warm-up", (2, 12)), ("training", (25, 45)))]

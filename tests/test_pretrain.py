@@ -113,7 +113,7 @@ def pretrain(*overrides, timeout=600):
 
 
 @pytest.mark.slow
-def test_a_tiny_pretraining_run_resumes_exports_and_starts_an_on_board_run(tmp_path):
+def test_a_tiny_pretraining_run_resumes_exports_and_loads_into_an_on_board_learner(tmp_path):
     run, exported = tmp_path / "run", tmp_path / "pretrained" / "tiny.pt"
     pretrain("pretrain.env_steps=1200", "pretrain.checkpoint_every_steps=600", f"hydra.run.dir={run}")
     record = json.loads((run / "provenance.json").read_text())
