@@ -15,9 +15,10 @@ from tensordict import TensorDict
 
 from collectors.buffer import StreamWriter, make_replay_buffer, make_write_transforms
 from envs.world import ConfigError, make_tires
-from pipeline.learner.checkpoint import check_networks, load_checkpoint
+from pipeline.learner.checkpoint import load_checkpoint
 from pipeline.learner.trainer import build_learner
 from pipeline.runs.runner import learner_config
+from pipeline.runs.validate import check_init_from
 from rl_env.domains import DomainRandomisedEnv, DomainRanges, track_pool
 from rl_env.factory import default_config
 
@@ -133,9 +134,9 @@ def test_a_tiny_pretraining_run_resumes_exports_and_loads_into_an_on_board_learn
     assert learner["wall_s"] > record["wall_s"]  # the resumed run's wall time adds to the first's
     # an on-board run's learner starts from it as init_from= loads it (the train config's networks, the trainer's
     # load; a whole init_from run is tests/test_training.py's), and it deploys zero-shot on a held-out track
-    board = learner_config(default_config([f"init_from={exported}"]))
-    check_networks(exported, board.to_dict())
-    actor, loss, _ = build_learner(board)
+    board = default_config([f"init_from={exported}"])
+    check_init_from(board)  # what pipeline.train checks of init_from=: a readable checkpoint whose networks fit
+    actor, loss, _ = build_learner(learner_config(board))
     load_checkpoint(exported, actor=actor, loss=loss)
     for name, value in actor.state_dict().items():
         assert torch.equal(value, state["actor"][name]), name
