@@ -79,19 +79,19 @@ def main() -> None:
     ap.add_argument("--residual-scale", type=float, default=1.0, help="times the random residuals (0: MAP alone)")
     ap.add_argument("--budget-ms", type=float, default=5.0, help="compute per step (wall time; more: load-independent)")
     args = ap.parse_args()
+    scale = args.residual_scale
     if args.seeds:
-        kw = {"horizon": args.horizon, "backup_speed": args.backup_speed, "budget_s": 0.1, "margin": args.margin}
-        scale = {"residual_scale": args.residual_scale}
-        print(json.dumps({"steps": args.steps, "seeds": args.seeds, **kw, **scale,
-                          "violations": sum(drive(args.steps, s, True, **kw, **scale)["violations"] for s in args.seeds),
-                          "violations_unfiltered": sum(drive(args.steps, s, False, **scale)["violations"]
+        kw = {"horizon": args.horizon, "backup_speed": args.backup_speed, "budget_s": 0.1, "margin": args.margin,
+              "residual_scale": scale}
+        print(json.dumps({"steps": args.steps, "seeds": args.seeds, **kw,
+                          "violations": sum(drive(args.steps, s, True, **kw)["violations"] for s in args.seeds),
+                          "violations_unfiltered": sum(drive(args.steps, s, False, residual_scale=scale)["violations"]
                                                        for s in args.seeds)}))
         return
-    kw = {"residual_scale": args.residual_scale}
-    out = {"steps": args.steps, "seed": args.seed, "margin": args.margin, **kw,
+    out = {"steps": args.steps, "seed": args.seed, "margin": args.margin, "residual_scale": scale,
            **drive(args.steps, args.seed, filtered=True, horizon=args.horizon, backup_speed=args.backup_speed,
-                   margin=args.margin, budget_s=args.budget_ms / 1000.0, **kw),
-           "violations_unfiltered": drive(args.steps, args.seed, filtered=False, **kw)["violations"]}
+                   margin=args.margin, budget_s=args.budget_ms / 1000.0, residual_scale=scale),
+           "violations_unfiltered": drive(args.steps, args.seed, filtered=False, residual_scale=scale)["violations"]}
     if args.json:
         print(json.dumps(out))
     else:
