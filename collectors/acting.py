@@ -4,6 +4,7 @@
     collector.start()                      # the worker now steps the env and rb.extend()s
     push_weights(collector, weights_td)    # = collector.update_policy_weights_(weights_td)
     check_collector(collector)             # raises ActingProcessDied if the worker is gone
+    with acting_death_handler(stop_the_car):  # called (in this process) the moment it finds it gone
     stop_collector(collector)
 
 TorchRL 0.14 pieces: ``AsyncCollector`` (= ``MultiAsyncCollector`` with one worker process;
@@ -21,17 +22,37 @@ module-level callable (spawn). ``counters`` goes through ``create_env_kwargs`` (
 """
 from __future__ import annotations
 
+import contextlib
 import copy
-from typing import Any, Callable
+import logging
+from typing import Any, Callable, Iterator
 
 import torch
 from tensordict import TensorDict
 from torchrl.collectors import AsyncCollector
 from torchrl.envs import EnvBase, ExplorationType
 
+log = logging.getLogger("collectors.acting")
+
 
 class ActingProcessDied(RuntimeError):
     """The collector's worker process is not alive."""
+
+
+# Written by hand: TorchRL's collectors have no hook for a dead worker (a free-running one dies
+# silently). A worker that drove a car leaves it with its last command; the supervising process must
+# command a stop at once, not after the run's shutdown (joining the trainer takes seconds).
+_death_handlers: list[Callable[[str], None]] = []
+
+
+@contextlib.contextmanager
+def acting_death_handler(handler: Callable[[str], None]) -> Iterator[None]:
+    """Within the block, :func:`check_collector` calls ``handler(reason)`` before it raises."""
+    _death_handlers.append(handler)
+    try:
+        yield
+    finally:
+        _death_handlers.remove(handler)
 
 
 def make_collector(env_factory: Callable[..., EnvBase], policy: torch.nn.Module, replay_buffer,
@@ -76,12 +97,18 @@ def push_weights(collector: AsyncCollector, weights: TensorDict | torch.nn.Modul
 
 
 def check_collector(collector: AsyncCollector) -> None:
-    """Raise :class:`ActingProcessDied` (with pid and exit code) if the worker is gone."""
+    """Raise :class:`ActingProcessDied` (with pid and exit code) if the worker is gone, after calling
+    the :func:`acting_death_handler` handlers with the same message."""
     for i, p in enumerate(getattr(collector, "procs", None) or []):
         if not p.is_alive():
-            raise ActingProcessDied(
-                f"acting process (collector worker {i}, pid {p.pid}) is dead, exit code "
-                f"{p.exitcode}" + (f" (signal {-p.exitcode})" if p.exitcode and p.exitcode < 0 else ""))
+            reason = (f"acting process (collector worker {i}, pid {p.pid}) is dead, exit code {p.exitcode}"
+                      + (f" (signal {-p.exitcode})" if p.exitcode and p.exitcode < 0 else ""))
+            for handler in list(_death_handlers):
+                try:
+                    handler(reason)
+                except Exception:  # one failing handler must not keep the others (or the raise) from running
+                    log.exception("a handler for the acting process's death failed")
+            raise ActingProcessDied(reason)
 
 
 def acting_policy_state(collector: AsyncCollector) -> dict[str, torch.Tensor]:

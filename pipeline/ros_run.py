@@ -8,7 +8,8 @@
 directory, baseline and deployment protocols, checkpoints, resume and metrics. Its acting process
 holds the car's rclpy node and executor thread (``envs.ros.car.RosCar``); the trainer and this
 process are as in simulation. This process adds a :class:`~envs.ros.guard.DriveGuard`: should the
-acting process die or hang, it stops the car, and its final stop is the last command of the run.
+acting process die (found within the orchestrator's 20 ms poll) or hang (no command for
+``guard_timeout_s``), it stops the car, and its final stop is the last command of the run.
 The acting process's car halts itself as soon as the run is stopping (budget spent, Ctrl-C, SIGTERM,
 an error, or the trainer dying: on the car the run then ends instead of driving on without learning).
 
@@ -24,6 +25,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from collectors.acting import acting_death_handler
 from envs.ros.config import RosConfig
 from envs.ros.runtime import RosUnavailable, exit_on_sigterm, require_ros
 from pipeline import train
@@ -76,7 +78,8 @@ def main(cfg: DictConfig) -> None:
     exit_on_sigterm()
     from envs.ros.guard import DriveGuard
 
-    with DriveGuard(RosConfig.from_mapping(OmegaConf.to_container(cfg.env.ros, resolve=True))):
+    guard = DriveGuard(RosConfig.from_mapping(OmegaConf.to_container(cfg.env.ros, resolve=True)))
+    with guard, acting_death_handler(guard.stop_now):
         if cfg.task == "deploy":
             deploy(cfg, Path(HydraConfig.get().runtime.output_dir).absolute())
         else:

@@ -128,13 +128,16 @@ def test_a_killed_acting_process_leaves_a_stop_as_the_last_command(bridge, tmp_p
         t_kill = time.monotonic()
         os.kill(acting, signal.SIGKILL)
         try:
-            assert_stopped_after(recorder, t_kill, 0.4 + 0.1)  # the guard's timeout, plus slack
+            # the supervisor's stop, on the orchestrator's 20 ms poll, plus a shared 2-core machine's
+            # scheduling; not the guard's 400 ms timeout, whose node may not have discovered the
+            # driving process's publisher yet
+            assert_stopped_after(recorder, t_kill, 0.3)
         except AssertionError as e:
             raise AssertionError(f"{e}\nthe run's output:\n{output(run)}") from None
         code = run.wait(90)
     finally:
         run.kill()
-    assert code != 0 and "acting process" in output(run)
+    assert code != 0 and f"(signal {signal.SIGKILL.value}): stopping the car" in output(run), output(run)
     time.sleep(0.3)
     last = recorder.since(t_kill)[-1]
     assert (last[1], last[2]) == (0.0, 0.0)

@@ -6,6 +6,8 @@ and publishes a stop when the last one was a non-stop command older than ``guard
 (longer than the car's own command timeout: this process can be starved too, and then sees a gap
 that the driving process did not leave).
 Closing it publishes a final stop, so after a run the last command on the topic is a stop.
+:meth:`DriveGuard.stop_now` is for a supervisor that knows the driving process is gone (it does not
+wait for the timeout, nor depend on this node having discovered the driving process's publisher).
 """
 from __future__ import annotations
 
@@ -40,6 +42,8 @@ class DriveGuard:
     def _on_drive(self, msg) -> None:
         stopped = msg.drive.speed == 0.0 and msg.drive.steering_angle == 0.0
         with self._lock:
+            if self._last is None:
+                log.info("drive guard armed: the first command on %s arrived", self.cfg.topics.drive)
             self._last = (self._ros.seconds(), stopped)
 
     def _check(self) -> None:
@@ -49,6 +53,11 @@ class DriveGuard:
             log.error("no drive command for %.0f ms (is the driving process alive?): stopping the car",
                       1e3 * (self._ros.seconds() - last[0]))
             self._stop()
+
+    def stop_now(self, reason: str) -> None:
+        """Publish a stop at once (callable from any thread)."""
+        log.error("%s: stopping the car", reason)
+        self._stop()
 
     def _stop(self) -> None:
         self._pub.publish(self._msgs.drive_msg(0.0, 0.0, self._ros.seconds(), self.cfg.base_frame))
