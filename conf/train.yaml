@@ -64,6 +64,8 @@ sac:                   # the learning side of the paper's hyperparameter table
   alpha_init: 1.0
   target_entropy: auto
   warmup_frames: 256   # frames in the buffer before the first update
+  critic_warmup_updates: 0  # the run's first N updates train the critics only, the actor and alpha stay as loaded:
+                            # for init_from, critics that learn the new car's values before the actor follows them
   update: fast_bf16    # fast_bf16: the hand-written SAC update (bf16 matmuls); torchrl: SACLoss and autograd (losses/updater.py)
   compile: true        # fast_bf16 as one torch.compile graph (~1.7x; needs a C++ compiler, g++ or $CXX); false: eager
 

@@ -24,6 +24,7 @@ class SACConfig:
     warmup_frames: int           # frames in the buffer before the first update
     update: str                  # "fast_bf16" (the hand-written update) or "torchrl" (SACLoss and autograd)
     compile: bool                # torch.compile of the hand-written update (fast_bf16)
+    critic_warmup_updates: int   # a run's first N updates train the critics only (the actor and alpha as loaded)
 
     @classmethod
     def from_mapping(cls, node: Mapping[str, Any]) -> "SACConfig":

@@ -54,24 +54,34 @@ class SACUpdater:
             self.optimizers = [torch.optim.Adam(actor_p + critic_p + alpha_p, lr=lr, fused=True)]
         # (params, exp_avgs, exp_avg_sqs, steps) of the fused Adam once its state exists; () = use Optimizer.step
         self._adam_lists = None
+        self._policy_p = actor_p + alpha_p  # what a critic-only update leaves as it is
+        self._was_critic_only = False
         keys = list(loss.qvalue_network_params.keys(True, True))
         self._src = [loss.qvalue_network_params.get(k) for k in keys]
         self._tgt = [loss.target_qvalue_network_params.get(k) for k in keys]
 
-    def step(self, batch) -> tuple[torch.Tensor, ...] | TensorDict:
-        """``batch``: a TensorDict (``torchrl``) or the tuple of :func:`~losses.sac.batch_tensors` (``fast_bf16``)."""
+    def step(self, batch, critic_only: bool = False) -> tuple[torch.Tensor, ...] | TensorDict:
+        """``batch``: a TensorDict (``torchrl``) or the tuple of :func:`~losses.sac.batch_tensors` (``fast_bf16``).
+        ``critic_only``: update the critics (and their targets) only; the actor and the entropy coefficient stay
+        as they are (``sac.critic_warmup_updates``). The first full update after critic-only ones starts the
+        actor's and the coefficient's Adam moments afresh, as for a new optimizer."""
+        if self._was_critic_only and not critic_only:
+            self._restart_policy_moments()
+        self._was_critic_only = critic_only
         if self.mode == "torchrl":
             for opt in self.optimizers:
                 opt.zero_grad(set_to_none=True)
             out = self.loss(batch)
             (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
-            for opt in self.optimizers:
+            for opt in self.optimizers[1:2] if critic_only else self.optimizers:
                 opt.step()
             with torch.no_grad():
                 self.target_updater.step()
             return out
         # SACGrads writes every trainable tensor's .grad: nothing to zero
         out = self.grads(*(batch_tensors(batch) if isinstance(batch, TensorDict) else batch))
+        if critic_only:  # with zero gradients (and zero moments, no weight decay) Adam leaves them unchanged
+            torch._foreach_zero_([p.grad for p in self._policy_p])
         self._adam_step()
         with torch.no_grad():
             torch._foreach_lerp_(self._tgt, self._src, self.tau)
@@ -102,6 +112,14 @@ class SACUpdater:
         torch._fused_adam_(params, [p.grad for p in params], exp_avgs, exp_avg_sqs, [], steps, lr=group["lr"],
                            beta1=group["betas"][0], beta2=group["betas"][1], weight_decay=group["weight_decay"],
                            eps=group["eps"], amsgrad=group["amsgrad"], maximize=group["maximize"])
+
+    @torch.no_grad()
+    def _restart_policy_moments(self) -> None:
+        """Zero the Adam state (moments and step count) of the actor and the entropy coefficient."""
+        for opt in self.optimizers:
+            for p in self._policy_p:
+                for v in opt.state.get(p, {}).values():
+                    v.zero_()
 
     def warm_up(self, batch_size: int, obs_dim: int, act_dim: int) -> None:
         """Build the compiled update now, on a batch of zeros, leaving the parameters, the optimizer and the

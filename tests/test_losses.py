@@ -190,6 +190,39 @@ def test_updater_adam_is_torch_adam(amsgrad):
             assert torch.equal(sd[k][name], sd_ref[k][name]), (k, name)
 
 
+@pytest.mark.parametrize("mode", ["fast_bf16", "torchrl"])
+def test_critic_only_updates_leave_the_actor_and_alpha_then_start_their_adam_afresh(mode):
+    """``sac.critic_warmup_updates``: critic-only updates change the critics and nothing of the actor or the
+    entropy coefficient; the first full update after them moves the actor as a fresh Adam's first step does
+    (each element by the learning rate), not with the bias correction of the steps it sat out."""
+    from losses.networks import make_actor_critic
+    from losses.sac import FastSACLoss, batch_tensors
+    from losses.updater import SACUpdater
+    from tests.batches import random_batch
+
+    torch.manual_seed(0)
+    actor, qnet = make_actor_critic(OBS_DIM, ACT_DIM, HIDDEN)
+    loss = FastSACLoss(actor, qnet, gamma=0.96, alpha_init=0.7)
+    lr = 1e-3
+    up = SACUpdater(loss, lr=lr, tau=0.005, mode=mode)
+
+    def snap(name):
+        return [p.detach().clone() for p in getattr(loss, name).values(True, True)]
+
+    actor0, critic0, alpha0 = snap("actor_network_params"), snap("qvalue_network_params"), loss.log_alpha.detach().clone()
+    for i in range(4):
+        b = random_batch(64, seed=i)
+        up.step(b if mode == "torchrl" else batch_tensors(b), critic_only=True)
+    assert all(torch.equal(p, q) for p, q in zip(snap("actor_network_params"), actor0))
+    assert torch.equal(loss.log_alpha, alpha0)
+    assert not all(torch.equal(p, q) for p, q in zip(snap("qvalue_network_params"), critic0))
+    b = random_batch(64, seed=9)
+    up.step(b if mode == "torchrl" else batch_tensors(b))
+    moved = torch.cat([(p - q).abs().flatten() for p, q in zip(snap("actor_network_params"), actor0)])
+    assert moved.max() <= lr * 1.001 and torch.median(moved[moved > 0]) > 0.9 * lr
+    assert abs(float(loss.log_alpha.detach() - alpha0)) == pytest.approx(lr, rel=1e-3)
+
+
 # ----------------------------------------------------------------------------------------------
 # (c) sac.target_entropy reaches TorchRL's loss
 # ----------------------------------------------------------------------------------------------

@@ -64,7 +64,7 @@ def run_sync(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
                 samples.sample(now, steps, counters.updates)
                 credit += cfg.algo.utd
                 while credit >= 1.0:
-                    out = updater.step(sample())
+                    out = updater.step(sample(), critic_only=counters.updates < cfg.sac.critic_warmup_updates)
                     counters.add_updates(1)
                     credit -= 1.0
                     if counters.updates % cfg.metrics_every_updates == 0:

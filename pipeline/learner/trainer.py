@@ -123,7 +123,7 @@ def train_loop(rb, counters: SharedCounters, weights: SharedWeights, cfg: Learne
             t0 = time.perf_counter()
             batch = sample()
             t1 = time.perf_counter()
-            out = updater.step(batch)
+            out = updater.step(batch, critic_only=counters.updates < cfg.sac.critic_warmup_updates)
             t2 = time.perf_counter()
             sample_s += t1 - t0
             update_s += t2 - t1

@@ -78,6 +78,7 @@ def open_run(cfg: DictConfig, output_dir: Path, overrides: list[str] = ()) -> tu
         raise ValueError(f"resume: {run_dir} is not a training run directory (no config.yaml)")
     saved = OmegaConf.load(run_dir / "config.yaml")
     check_resume(cfg, saved, run_dir, overrides)
+    saved.sac.critic_warmup_updates = saved.sac.get("critic_warmup_updates", 0)  # what runs before the key did
     _LOCK = RunDirLock(run_dir).acquire()
     summary = read_json(run_dir / SUMMARY) or {}
     if is_interrupted(summary):

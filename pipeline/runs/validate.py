@@ -180,6 +180,8 @@ def check_sac(cfg: Mapping) -> None:
     number(cfg, "sac.alpha_init", lambda v: v > 0, "> 0 (initial entropy coefficient)")
     number(cfg, "sac.warmup_frames", lambda v: v >= 1, ">= 1 (frames in the buffer before the first update)",
            integer=True)
+    number(cfg, "sac.critic_warmup_updates", lambda v: v >= 0, ">= 0 (updates that train the critics only)",
+           integer=True)
     hidden = get(cfg, "sac.hidden")
     if not isinstance(hidden, list) or not hidden or not all(is_int(h) and h >= 1 for h in hidden):
         raise bad("sac.hidden", hidden, "must be a non-empty list of layer sizes >= 1, e.g. [256, 256]")
