@@ -50,8 +50,8 @@ class OptionUpdater(SACUpdater):
             raise ValueError(f"mode {mode!r}: one of {', '.join(OPTION_MODES)} "
                              f"(production modes: SACUpdater, {', '.join(PRODUCTION_MODES)})")
         super().__init__(loss, lr=lr, tau=tau, mode="fast_bf16" if is_fast(mode) else "torchrl")
-        if mode == "fast_fp32":  # fast_bf16_eager is the parent's SACGrads as built (bf16, not compiled)
-            self.grads = SACGrads(loss, None)
+        if is_fast(mode):  # bf16 or fp32 as named, whatever the production mode picks on this CPU
+            self.grads = SACGrads(loss, None if mode == "fast_fp32" else torch.bfloat16)
         elif not is_fast(mode):
             self.optimizers = [group_optimizers(*self.optimizers)]
             self._fn = torch.compile(loss, dynamic=False) if mode == "torchrl_compile" else loss

@@ -3,7 +3,8 @@
 Two modes, ``sac.update`` in ``conf/train.yaml``:
 
 * ``fast_bf16`` (the default): :class:`~losses.sac_grads.SACGrads`, the hand-written forward and backward
-  with its hidden-layer matmuls in bf16 (fp32 master weights and optimizer), compiled by ``torch.compile``
+  with its hidden-layer matmuls in bf16 (fp32 master weights and optimizer) where the CPU multiplies bf16
+  natively (:func:`native_bf16`), in fp32 where it does not (said once in the log), compiled by ``torch.compile``
   when ``sac.compile`` is true; one fused Adam over every trainable tensor (``torch.optim.Adam(fused=True)``,
   its kernel called on cached state lists: :meth:`SACUpdater._adam_step`), a foreach lerp for the soft update;
 * ``torchrl``: ``SACLoss.forward`` and autograd, one Adam per network, TorchRL's ``SoftUpdate``.
@@ -13,6 +14,8 @@ in ``benchmarks/loss_options.py``.
 """
 from __future__ import annotations
 
+import functools
+import logging
 from dataclasses import dataclass
 
 import torch
@@ -23,6 +26,24 @@ from losses.sac import FastSACLoss, batch_tensors
 from losses.sac_grads import SACGrads
 
 MODES = ("fast_bf16", "torchrl")
+log = logging.getLogger("losses.updater")
+
+
+@functools.cache
+def native_bf16() -> bool:
+    """Whether this CPU multiplies bf16 matrices in hardware (AVX-512 BF16 or AMX). Without, oneDNN emulates
+    them: on an AVX2-only EPYC a 256 x 256 bf16 matmul took 28 ms against 0.47 ms in fp32 (BENCHMARKS.md).
+    Said once per process when it does not."""
+    native = bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+    if not native:
+        log.warning("this CPU has no bf16 matrix instructions (AVX-512 BF16, AMX): sac.update=fast_bf16 "
+                    "computes its matmuls in fp32 (emulated bf16 is ~60x slower here)")
+    return native
+
+
+def fast_dtype() -> torch.dtype | None:
+    """The hidden-layer matmul dtype of ``fast_bf16`` on this machine: bf16, or None (fp32)."""
+    return torch.bfloat16 if native_bf16() else None
 
 
 @dataclass
@@ -41,7 +62,7 @@ class SACUpdater:
         if mode not in MODES:
             raise ValueError(f"sac.update={mode!r}: use one of {', '.join(MODES)}")
         self.loss, self.mode, self.tau = loss, mode, tau
-        self.grads = SACGrads(loss, torch.bfloat16, compile=compile) if mode == "fast_bf16" else None
+        self.grads = SACGrads(loss, fast_dtype(), compile=compile) if mode == "fast_bf16" else None
         self.target_updater = SoftUpdate(loss, tau=tau)
         actor_p = list(loss.actor_network_params.values(True, True))
         critic_p = list(loss.qvalue_network_params.values(True, True))

@@ -150,7 +150,7 @@ def test_updater_adam_is_torch_adam(amsgrad):
     from losses.networks import make_actor_critic
     from losses.sac import FastSACLoss, batch_tensors
     from losses.sac_grads import SACGrads
-    from losses.updater import SACUpdater
+    from losses.updater import SACUpdater, fast_dtype
     from tests.batches import random_batch
 
     def make():
@@ -160,7 +160,7 @@ def test_updater_adam_is_torch_adam(amsgrad):
 
     batches = [batch_tensors(random_batch(64, seed=i)) for i in range(5)]
     loss_ref, loss = make(), make()
-    grads = SACGrads(loss_ref, torch.bfloat16)
+    grads = SACGrads(loss_ref, fast_dtype())  # what SACUpdater uses on this machine
     def trainable(ls):
         return [p for n in ("actor_network_params", "qvalue_network_params")
                 for p in getattr(ls, n).values(True, True)] + [ls.log_alpha]
