@@ -78,8 +78,9 @@ def open_run(cfg: DictConfig, output_dir: Path, overrides: list[str] = ()) -> tu
         raise ValueError(f"resume: {run_dir} is not a training run directory (no config.yaml)")
     saved = OmegaConf.load(run_dir / "config.yaml")
     check_resume(cfg, saved, run_dir, overrides)
-    saved.sac.critic_warmup_updates = saved.sac.get("critic_warmup_updates", 0)  # what runs before the key did
     _LOCK = RunDirLock(run_dir).acquire()
+    if "sac" in saved and "critic_warmup_updates" not in saved.sac:
+        saved.sac.critic_warmup_updates = 0  # what runs from before the key did
     summary = read_json(run_dir / SUMMARY) or {}
     if is_interrupted(summary):
         return run_dir, saved, summary
