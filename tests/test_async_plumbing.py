@@ -358,3 +358,25 @@ def test_trainer_exception_reported_with_traceback(tmp_path):
     assert summary["trainer_died"] and summary["trainer_exitcode"] == 1
     assert "ValueError" in summary["trainer_report"] and "no-such-mode" in summary["trainer_report"]
     assert summary["agent_enabled"] == 0 and summary["env_steps"] > seen["at"][1]
+
+
+def test_a_dead_acting_process_calls_the_death_handlers_before_the_error():
+    """``check_collector`` calls every registered handler with the error's message, even when one of them
+    fails, then raises; outside the ``with`` block the handler is not called again."""
+    from types import SimpleNamespace
+
+    from collectors.acting import ActingProcessDied, acting_death_handler, check_collector
+
+    dead = SimpleNamespace(procs=[SimpleNamespace(pid=4242, exitcode=-9, is_alive=lambda: False)])
+    calls: list[str] = []
+
+    def failing(reason: str) -> None:
+        raise OSError("the car's node is gone")
+
+    with acting_death_handler(failing), acting_death_handler(calls.append):
+        with pytest.raises(ActingProcessDied, match=r"pid 4242\) is dead, exit code -9 \(signal 9\)"):
+            check_collector(dead)
+    assert calls == ["acting process (collector worker 0, pid 4242) is dead, exit code -9 (signal 9)"]
+    with pytest.raises(ActingProcessDied):
+        check_collector(dead)
+    assert len(calls) == 1
