@@ -32,12 +32,12 @@ log = logging.getLogger("losses.updater")
 @functools.cache
 def native_bf16() -> bool:
     """Whether this CPU multiplies bf16 matrices in hardware (AVX-512 BF16 or AMX). Without, oneDNN emulates
-    them: on an AVX2-only EPYC a 256 x 256 bf16 matmul took 28 ms against 0.47 ms in fp32 (BENCHMARKS.md).
-    Said once per process when it does not."""
+    them: on an AVX2-only EPYC 1.1 GFLOP/s against 39.5 in fp32 at the update's layer shape, and the update ran
+    at 3.4 updates/s instead of 66.6 (BENCHMARKS.md). Said once per process when it does not."""
     native = bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
     if not native:
         log.warning("this CPU has no bf16 matrix instructions (AVX-512 BF16, AMX): sac.update=fast_bf16 "
-                    "computes its matmuls in fp32 (emulated bf16 is ~60x slower here)")
+                    "computes its matmuls in fp32 (emulated bf16 matmuls are ~35x slower)")
     return native
 
 
