@@ -4,7 +4,8 @@
     collector.start()                      # the worker now steps the env and rb.extend()s
     push_weights(collector, weights_td)    # = collector.update_policy_weights_(weights_td)
     check_collector(collector)             # raises ActingProcessDied if the worker is gone
-    with acting_death_handler(stop_the_car):  # called (in this process) the moment it finds it gone
+    with acting_death_handler(stop_the_car):   # stop_the_car(reason) runs in this process, the
+        check_collector(collector)             # moment check_collector finds the worker gone
     stop_collector(collector)
 
 TorchRL 0.14 pieces: ``AsyncCollector`` (= ``MultiAsyncCollector`` with one worker process;
