@@ -52,7 +52,7 @@ class OptionUpdater(SACUpdater):
         super().__init__(loss, lr=lr, tau=tau, mode="fast_bf16" if is_fast(mode) else "torchrl")
         if is_fast(mode):  # bf16 or fp32 as named, whatever the production mode picks on this CPU
             self.grads = SACGrads(loss, None if mode == "fast_fp32" else torch.bfloat16)
-        elif not is_fast(mode):
+        else:
             self.optimizers = [group_optimizers(*self.optimizers)]
             self._fn = torch.compile(loss, dynamic=False) if mode == "torchrl_compile" else loss
         self.option = mode

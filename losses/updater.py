@@ -94,7 +94,7 @@ class SACUpdater:
                 opt.zero_grad(set_to_none=True)
             out = self.loss(batch)
             (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
-            for opt in self.optimizers[1:2] if critic_only else self.optimizers:
+            for opt in self.optimizers[1:2] if critic_only else self.optimizers:  # [actor, critic, alpha]
                 opt.step()
             with torch.no_grad():
                 self.target_updater.step()
