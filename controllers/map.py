@@ -13,27 +13,20 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any, Mapping
 
-import numpy as np
-
 from controllers.map_lut import LUTS_DIR, SteeringLUT, read_lut
-from controllers.pure_pursuit import PursuitBase, PursuitParams
-from envs.car import CarState
+from controllers.pure_pursuit import MAP_LAW, PursuitBase, PursuitParams
 from envs.sim.vehicle import VehicleParams
 from envs.tracks.track import Raceline, Track
 
 
 class MAPController(PursuitBase):
-    """Pursuit with the steering angle from a steady-state lateral-acceleration table."""
+    """Pursuit with the steering angle from a steady-state lateral-acceleration table (``pure_pursuit.steering_law``)."""
+
+    law = MAP_LAW
 
     def __init__(self, raceline: Raceline, lut: SteeringLUT, params: PursuitParams = PursuitParams()):
         self.lut = lut
-        super().__init__(raceline, params)
-
-    def steering(self, st: CarState, eta: float, L: float) -> float:
-        # Below the table's lowest speed the model is kinematic (steering depends on the curvature
-        # 2 sin(eta) / L alone), so the lowest row with the request at that speed is exact.
-        v = float(np.clip(st.v_x, self.lut.speeds[0], self.lut.speeds[-1]))
-        return self.lut.steer(v, 2.0 * v * v * np.sin(eta) / L)
+        super().__init__(raceline, params, lut)
 
 
 def lut_path(lut: str | Path | None, tires_name: str) -> Path:

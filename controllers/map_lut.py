@@ -31,6 +31,7 @@ from dataclasses import dataclass, fields
 from functools import cached_property
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from envs.fastmath import interp
@@ -70,42 +71,43 @@ class SteeringLUT:
     source: str = "<memory>"
 
     @cached_property
-    def _dv(self) -> float:
-        return float((self.speeds[-1] - self.speeds[0]) / max(len(self.speeds) - 1, 1)) or 1.0
-
-    @cached_property
     def valid(self) -> np.ndarray:
         """Number of known cells (before saturation) per speed row."""
         return np.isfinite(self.a_lat).sum(axis=1)
 
     @cached_property
-    def _rows(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Per speed row, the known (a_lat, steering) pairs, contiguous for the numba interpolation."""
-        return [(np.ascontiguousarray(self.a_lat[i, :n]), np.ascontiguousarray(self.steers[:n])) for i, n in enumerate(self.valid)]
-
-    def _column_steer(self, i: int, a_abs: float) -> float:
-        a, steer = self._rows[i]
-        return interp(a_abs, a, steer)
+    def kernel_args(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """(speeds, steers, a_lat, valid, dv): the table as :func:`lut_steer` reads it (contiguous float arrays)."""
+        dv = float((self.speeds[-1] - self.speeds[0]) / max(len(self.speeds) - 1, 1)) or 1.0
+        return (np.ascontiguousarray(self.speeds, dtype=float), np.ascontiguousarray(self.steers, dtype=float),
+                np.ascontiguousarray(self.a_lat, dtype=float), self.valid.astype(np.int64), dv)
 
     def steer(self, v: float, a_lat: float) -> float:
-        """Steering angle for lateral acceleration ``a_lat`` at speed ``v``.
+        """Steering angle for lateral acceleration ``a_lat`` at speed ``v`` (:func:`lut_steer`)."""
+        return lut_steer(*self.kernel_args, float(v), float(a_lat))
 
-        Linear in a_lat within a speed row (requests above the row's maximum get the steering at
-        the maximum), linear between the two neighbouring speed rows (clamped to the table's
-        speed range), sign from a_lat.
-        """
-        sp = self.speeds
-        v = min(max(v, sp[0]), sp[-1])
-        i = min(max(int((v - sp[0]) / self._dv), 0), len(sp) - 1)
-        while i + 1 < len(sp) and sp[i + 1] <= v:  # the speed axis is near-uniform: fix up rounding
-            i += 1
-        while i > 0 and sp[i] > v:
-            i -= 1
-        k = min(i + 1, len(sp) - 1)
-        w = 0.0 if k == i else (v - sp[i]) / (sp[k] - sp[i])
-        a_abs = abs(a_lat)
-        delta = (1.0 - w) * self._column_steer(i, a_abs) + w * self._column_steer(k, a_abs)
-        return math.copysign(delta, a_lat)
+
+@numba.njit(cache=True)
+def lut_steer(speeds: np.ndarray, steers: np.ndarray, a_lat: np.ndarray, valid: np.ndarray, dv: float,
+              v: float, a_req: float) -> float:
+    """Steering angle for lateral acceleration ``a_req`` at speed ``v`` from a table (``SteeringLUT.kernel_args``).
+
+    Linear in a_lat within a speed row (requests above the row's maximum get the steering at the maximum),
+    linear between the two neighbouring speed rows (clamped to the table's speed range), sign from a_req.
+    """
+    n = speeds.shape[0]
+    v = min(max(v, speeds[0]), speeds[n - 1])
+    i = min(max(int((v - speeds[0]) / dv), 0), n - 1)
+    while i + 1 < n and speeds[i + 1] <= v:  # the speed axis is near-uniform: fix up rounding
+        i += 1
+    while i > 0 and speeds[i] > v:
+        i -= 1
+    k = min(i + 1, n - 1)
+    w = 0.0 if k == i else (v - speeds[i]) / (speeds[k] - speeds[i])
+    a_abs = abs(a_req)
+    lo = interp(a_abs, a_lat[i, :valid[i]], steers[:valid[i]])
+    hi = interp(a_abs, a_lat[k, :valid[k]], steers[:valid[k]])
+    return math.copysign((1.0 - w) * lo + w * hi, a_req)
 
 
 def _check(speeds: np.ndarray, steers: np.ndarray, a_lat: np.ndarray, source: str, lines: list[int]) -> None:

@@ -6,6 +6,7 @@ unchanged on both.
 """
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Callable
@@ -26,7 +27,7 @@ class CarState:
     yaw_rate: float
 
     def is_finite(self) -> bool:
-        return bool(np.all(np.isfinite([self.x, self.y, self.yaw, self.v_x, self.v_y, self.yaw_rate])))
+        return all(math.isfinite(v) for v in (self.x, self.y, self.yaw, self.v_x, self.v_y, self.yaw_rate))
 
 
 @dataclass(frozen=True)

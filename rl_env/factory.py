@@ -18,6 +18,7 @@ from omegaconf import OmegaConf
 
 import controllers
 from controllers.base import Controller
+from controllers.pure_pursuit import PursuitBase
 from controllers.recovery import YawRateFeedback
 from envs.car import Car
 from envs.sim import TireParams, VehicleParams
@@ -166,6 +167,9 @@ def check_filterable(base: Controller | None, recovery: Controller) -> None:
         if c is not None and not c.uses_raceline:
             raise ConfigError(f"safety=model: the filter predicts the raceline controllers (PP, MAP), not "
                               f"{type(c).__name__}, which drives on the LiDAR; use safety=heading")
+        if c is not None and not isinstance(c, PursuitBase):
+            raise ConfigError(f"safety=model: the filter predicts the pursuit controllers (PP, MAP) in its compiled "
+                              f"rollouts, not {type(c).__name__}; use safety=heading or a pp/map base and recovery")
 
 
 def on_wall_clock(cfg: Mapping) -> bool:

@@ -12,8 +12,14 @@ command) is tried scaled by each of ``scales`` in order (1.0 = unchanged); the f
 none is, the fallback is: the ``backup`` residual or, in E2E mode, the fallback controller
 (``Decision.command``: its speed-capped command at this state). Compute is bounded: past ``budget_s`` (wall
 time on a car; the thread's CPU time in a simulation, whose results must not depend on the machine's load) without
-a safe candidate the fallback is used (``timed_out``); a numerical failure (non-finite state or
-prediction) falls back too (``errors``). A step never raises.
+a safe candidate the fallback is used (``timed_out``; checked before each candidate, whose rollout is one compiled
+call of at most ``horizon`` / ``dt`` ticks, ~0.1 ms); a numerical failure (non-finite state or prediction) falls
+back too (``errors``). A step never raises.
+
+The rollout is compiled (numba, :func:`_rollout`): the single-track model's RK4 step, the controllers' own pursuit
+law (``controllers.pure_pursuit.pursuit_command``, the function PP and MAP call at 40 Hz, started from their state
+``_s`` and ``_steer``, which it leaves untouched) and the margin check. In Python a tick cost ~100 us and a rollout
+~5 ms, past the 5 ms budget on a slower CPU (an AVX2 EPYC here: 212 of 300 steps timed out).
 
 The margin check is a raceline projection (numba, with the previous tick's s as hint) against a table of
 the clearance along each raceline knot's normal (:func:`clearance`): a point judged safe lies on a raceline
@@ -25,11 +31,11 @@ Assumptions: the estimate is taken as the true state (its noise is not propagate
 base's command at this state (0 in E2E mode); a command acts ``delay`` later (the car's actuation delay,
 20 ms in the simulator), the one acting before is the last command (without one: the base's; E2E: the
 current steering and speed); an estimate ``age`` seconds old (a real car's odometry) is first driven forward
-that long on the last command; the controllers follow the raceline and need no scan (PP, MAP: the
-model predicts no LiDAR, so not FTG) and are evaluated on shallow copies, which suffices for PP/MAP, whose
-only state is the floats ``_s`` and ``_steer``. The model is nominal: a simulator or a car with other grip
-(``randomize_mu``), delay or unmodelled effects drives differently, and ``margin`` has to cover that (10 %
-less grip moves the predicted rear axle by ~15 cm (p90) over 0.8 s; the estimate's noise by ~3 cm).
+that long on the last command; the controllers follow the raceline and need no scan (PP, MAP: the model predicts
+no LiDAR, so not FTG; the rollout knows the pursuit law of PP and MAP only). The model is nominal: a simulator
+or a car with other grip (``randomize_mu``), delay or unmodelled effects drives differently, and ``margin`` has
+to cover that (10 % less grip moves the predicted rear axle by ~15 cm (p90) over 0.8 s; the estimate's noise by
+~3 cm).
 
 What it cannot catch: a violation after the horizon (a residual that leaves the car sliding or too fast for
 a corner, so that even the fallback leaves the track just after the horizon: in the safety sweep every violation
@@ -52,13 +58,16 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
 from controllers.base import MAX_SPEED, MAX_STEER, Controller
+from controllers.pure_pursuit import WINDOW, PursuitBase, pursuit_command
 from envs.car import CarState
-from envs.sim.dynamics import DELTA, PSI, X, Y, integrate, new_state
+from envs.sim.dynamics import DELTA, PSI, X, Y, integrate
 from envs.sim.vehicle import TireParams, VehicleParams, param_vector
+from envs.tracks.curve import project_near
 from envs.tracks.track import Track
 
 FALLBACK_SPEED = 3.0  # m/s: the E2E fallback controller's speed cap (it brakes to this)
@@ -131,10 +140,6 @@ def clearance(track: Track, margin: float, step: float = 0.01) -> tuple[np.ndarr
     return out[0], out[1]
 
 
-class _OutOfTime(Exception):
-    """The compute budget of a step ran out."""
-
-
 class SafetyFilter:
     """Checks a proposed residual (E2E: command) by predicting the rear axle's margin to the boundaries.
 
@@ -150,6 +155,8 @@ class SafetyFilter:
         for c in (base, fallback):
             if c is not None and not c.uses_raceline:
                 raise ValueError(f"{type(c).__name__} drives on the LiDAR, which the safety filter cannot predict")
+            if c is not None and not isinstance(c, PursuitBase):
+                raise ValueError(f"{type(c).__name__}: the safety filter predicts the pursuit controllers (PP, MAP) only")
         self.curve = track.raceline.curve
         self.base, self.fallback = base, fallback
         self.backup = (float(backup[0]), float(backup[1]))  # residual mode: the residual of the fallback (the base + it)
@@ -165,69 +172,48 @@ class SafetyFilter:
         self.n_ticks = max(int(round(horizon / dt)), 1)
         self.n_step = max(int(round(step_s / dt)), 1)
         self._left, self._right = clearance(track, margin)
-        integrate(new_state(), 0.0, 0.0, self.p, dt, 1)  # load the compiled kernel now, not within a step's budget
         x0, y0, yaw0, _ = self.curve.at(0.0)
-        for c in (base, fallback):  # and the controllers' first calls (MAP: ~10 ms), on copies
-            if c is not None:
-                copy.copy(c)(CarState(0.0, x0, y0, yaw0, 1.0, 0.0, 0.0))
+        # load the compiled kernels now, not within a step's budget: the rollout (with the controller) and the fallback
+        self.predict(CarState(0.0, x0, y0, yaw0, 1.0, 0.0, 0.0), (0.0, 0.0))
+        copy.copy(fallback)(CarState(0.0, x0, y0, yaw0, 1.0, 0.0, 0.0))
         self.steps = self.interventions = self.fallbacks = self.timeouts = self.errors = 0
 
     def inside(self, x: float, y: float, s_hint: float | None = None) -> tuple[bool, float]:
         """Whether (x, y) is at least ``margin`` inside both boundaries, and its raceline s (the next hint)."""
-        s, d = self.curve.project(x, y, s_hint)
-        if not math.isfinite(d):
+        c = self.curve
+        ok, s = _inside(c.coef, c.s_knots, c.points, c.spacing, c.length, self._left, self._right, x, y,
+                        -1.0 if s_hint is None else s_hint)
+        if ok < 0:
             raise FloatingPointError(f"non-finite predicted position ({x}, {y})")
-        u = s / self.curve.spacing
-        i = min(int(u), len(self._left) - 2)
-        w = u - i
-        return (1.0 - w) * self._right[i] + w * self._right[i + 1] <= d <= (1.0 - w) * self._left[i] + w * self._left[i + 1], s
+        return ok == 1, s
 
     def predict(self, state: CarState, residual: tuple[float, float], last_command: tuple[float, float] | None = None,
-                deadline: float = math.inf, age: float = 0.0) -> tuple[np.ndarray, bool]:
+                age: float = 0.0) -> tuple[np.ndarray, bool]:
         """Rear-axle positions (n_ticks, 2) of the predicted ticks and whether all keep the margin (the
         prediction stops at the first one that does not). ``age``: how old the estimate is (a real car's
-        odometry: 5-20 ms); with ``last_command`` the car is first driven that long on it."""
-        base = copy.copy(self.base) if self.base is not None else None
-        fallback = copy.copy(self.fallback) if base is None else None
+        odometry: 5-20 ms); with ``last_command`` the car is first driven that long on it. Raises
+        FloatingPointError on a non-finite state or prediction."""
+        ctrl = self.base if self.base is not None else self.fallback
         x = np.array([state.x + self.cg_ahead * math.cos(state.yaw), state.y + self.cg_ahead * math.sin(state.yaw),
                       state.yaw, state.v_x, state.v_y, state.yaw_rate, 0.0])
-        st, s_hint, rear = state, None, []
+        first = np.array([state.x, state.y, state.yaw, state.v_x, state.v_y, state.yaw_rate])
         age = min(max(age, 0.0), MAX_AGE)
         if last_command is not None and age > 0.0:
             x[DELTA] = last_command[0]
             n = max(int(math.ceil(age / self.dt)), 1)
             integrate(x, *last_command, self.p, age / n, n)
-            st = CarState(state.t + age, *x[:6])
-        for k in range(self.n_ticks):
-            if self.clock() > deadline:
-                raise _OutOfTime
-            if k < self.n_step:
-                b = base(st) if base is not None else (0.0, 0.0)
-                steer, speed = b[0] + residual[0], b[1] + residual[1]
-                if k == 0:  # assumed: the steering and the command acting until the delay has passed are the base's
-                    if last_command is not None:
-                        x[DELTA], prev = last_command[0], last_command
-                    else:
-                        x[DELTA] = b[0]
-                        prev = b if base is not None else (x[DELTA], max(state.v_x, 0.0))
-            elif base is not None:
-                steer, speed = base(st)
-                steer, speed = steer + self.backup[0], speed + self.backup[1]
-            else:
-                steer, speed = fallback(st)
-                speed = min(speed, fallback_speed(state.v_x))
-            cmd = min(max(steer, -MAX_STEER), MAX_STEER), min(max(speed, 0.0), MAX_SPEED)
-            # one RK4 step per command: within 0.1 mm of the simulator's 5 ms steps over 0.8 s
-            if self.delay > 0.0:
-                integrate(x, *prev, self.p, self.delay, 1)
-            integrate(x, *cmd, self.p, self.dt - self.delay, 1)
-            prev = cmd
-            rear.append((x[X] - self.l_r * math.cos(x[PSI]), x[Y] - self.l_r * math.sin(x[PSI])))
-            ok, s_hint = self.inside(*rear[-1], s_hint)
-            if not ok:
-                return np.array(rear), False
-            st = CarState(state.t + age + (k + 1) * self.dt, *x[:6])
-        return np.array(rear), True
+            first = x[:6].copy()
+        c = self.curve
+        rear = np.empty((self.n_ticks, 2))
+        status, count = _rollout(
+            x, first, self.p, self.l_r, self.dt, self.delay, self.n_ticks, self.n_step, float(residual[0]),
+            float(residual[1]), self.base is not None, self.backup[0], self.backup[1], fallback_speed(state.v_x),
+            last_command is not None, *(last_command or (0.0, 0.0)), *ctrl.kernel_args,
+            -1.0 if ctrl._s is None else ctrl._s, ctrl._steer,
+            c.coef, c.s_knots, c.points, c.spacing, c.length, self._left, self._right, rear)
+        if status < 0:
+            raise FloatingPointError(f"non-finite state or prediction from {state}")
+        return rear[:count], status == 1
 
     def filter(self, state: CarState, residual: tuple[float, float],
                last_command: tuple[float, float] | None = None, age: float = 0.0) -> Decision:
@@ -238,11 +224,12 @@ class SafetyFilter:
         timed_out = False
         try:
             for scale in self.scales:
+                if self.clock() >= deadline:  # checked between rollouts: one is bounded (n_ticks) and takes ~0.1 ms
+                    timed_out = True
+                    break
                 r = (scale * proposed[0], scale * proposed[1])
-                if self.predict(state, r, last_command, deadline, age)[1]:
+                if self.predict(state, r, last_command, age)[1]:
                     return self._decide(proposed, r, scale, False)
-        except _OutOfTime:
-            timed_out = True
         except (ValueError, FloatingPointError, ZeroDivisionError):  # non-finite state or prediction
             self.errors += 1
         command = None
@@ -261,3 +248,82 @@ class SafetyFilter:
         self.fallbacks += d.fallback
         self.timeouts += timed_out
         return d
+
+
+@numba.njit(cache=True)
+def _inside(coef, knots, points, spacing, length, left, right, x, y, s_hint):
+    """(1 if (x, y) keeps the margin to both boundaries else 0, or -1 if it is not finite; its raceline s)."""
+    s, d = project_near(coef, knots, points, spacing, length, x, y, s_hint, WINDOW)
+    if not math.isfinite(d):
+        return -1, s
+    u = s / spacing
+    i = min(int(u), left.shape[0] - 2)
+    w = u - i
+    ok = (1.0 - w) * right[i] + w * right[i + 1] <= d <= (1.0 - w) * left[i] + w * left[i + 1]
+    return (1 if ok else 0), s
+
+
+@numba.njit(cache=True)
+def _finite(v):
+    for k in range(6):
+        if not math.isfinite(v[k]):
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def _clip(v, lo, hi):
+    return min(max(v, lo), hi)
+
+
+@numba.njit(cache=True)
+def _rollout(x, first, p, l_r, dt, delay, n_ticks, n_step, res_steer, res_speed, residual_mode, backup_steer,
+             backup_speed, fallback_cap, has_last, last_steer, last_speed, rl, cp, law, lut, s_ctrl, steer_ctrl,
+             coef, knots, points, spacing, length, left, right, rear):
+    """The prediction of ``SafetyFilter.predict`` (its docstring and the module's): ``x`` the model state at the start
+    (changed in place), ``first`` the controller's input at the first tick (the estimate: x, y, yaw, v_x, v_y, r), the
+    controller (base; E2E: the fallback) as ``PursuitBase.kernel_args`` with its state ``s_ctrl``, ``steer_ctrl``.
+    Fills ``rear`` tick by tick; returns (1: all ticks keep the margin, 0: the last filled one does not, -1: a
+    non-finite state or prediction; ticks filled)."""
+    st = first
+    s_hint = -1.0
+    prev_steer, prev_speed = 0.0, 0.0
+    for k in range(n_ticks):
+        if k < n_step:
+            b_steer, b_speed = 0.0, 0.0
+            if residual_mode:
+                if not _finite(st):
+                    return -1, k
+                b_steer, b_speed, s_ctrl, steer_ctrl = pursuit_command(rl, cp, law, lut, st[0], st[1], st[2], st[3],
+                                                                      s_ctrl, steer_ctrl)
+                b_steer, b_speed = _clip(b_steer, -MAX_STEER, MAX_STEER), _clip(b_speed, 0.0, MAX_SPEED)
+            steer, speed = b_steer + res_steer, b_speed + res_speed
+            if k == 0:  # assumed: the steering and the command acting until the delay has passed are the base's
+                if has_last:
+                    x[DELTA], prev_steer, prev_speed = last_steer, last_steer, last_speed
+                else:
+                    x[DELTA] = b_steer
+                    prev_steer, prev_speed = (b_steer, b_speed) if residual_mode else (b_steer, max(first[3], 0.0))
+        else:
+            if not _finite(st):
+                return -1, k
+            steer, speed, s_ctrl, steer_ctrl = pursuit_command(rl, cp, law, lut, st[0], st[1], st[2], st[3], s_ctrl,
+                                                               steer_ctrl)
+            steer, speed = _clip(steer, -MAX_STEER, MAX_STEER), _clip(speed, 0.0, MAX_SPEED)
+            if residual_mode:
+                steer, speed = steer + backup_steer, speed + backup_speed
+            else:
+                speed = min(speed, fallback_cap)
+        steer, speed = _clip(steer, -MAX_STEER, MAX_STEER), _clip(speed, 0.0, MAX_SPEED)
+        # one RK4 step per command: within 0.1 mm of the simulator's 5 ms steps over 0.8 s
+        if delay > 0.0:
+            integrate(x, prev_steer, prev_speed, p, delay, 1)
+        integrate(x, steer, speed, p, dt - delay, 1)
+        prev_steer, prev_speed = steer, speed
+        rear[k, 0] = x[X] - l_r * math.cos(x[PSI])
+        rear[k, 1] = x[Y] - l_r * math.sin(x[PSI])
+        ok, s_hint = _inside(coef, knots, points, spacing, length, left, right, rear[k, 0], rear[k, 1], s_hint)
+        if ok <= 0:
+            return ok, k + 1
+        st = x[:6]
+    return 1, n_ticks

@@ -34,7 +34,7 @@ def test_a_lookahead_point_behind_the_car_asks_for_the_tightest_turn_towards_it(
     ctrl = make_controller({"name": name}, c_track, VEH, "turbo")
     st = on_line_facing(c_track, 20.0, math.pi - 0.1, 2.0)  # the look-ahead point behind, to the right
     behind = settled_steer(ctrl, st)
-    tightest = max(ctrl.steering(st, -math.pi / 2, ctrl.p.lookahead_min), -MAX_STEER)
+    tightest = max(ctrl.steering(-math.pi / 2, ctrl.p.lookahead_min, st.v_x), -MAX_STEER)
     assert behind == pytest.approx(tightest) and behind < -0.3
     ctrl.reset()
     left = settled_steer(ctrl, on_line_facing(c_track, 20.0, -(math.pi - 0.5), 2.0))  # behind, to the left

@@ -86,15 +86,8 @@ class ClosedCurve:
         which keeps the projection on the right leg of a hairpin; if that local result is far
         off (a teleport, a reset), it falls back to the global search.
         """
-        if s_hint is None:
-            return _project(self.coef, self.s_knots, self.points, x, y, 0, len(self.points), self.length)
-        n = len(self.points)
-        half = min(int(window / self.spacing) + 1, n // 2)
-        i0 = int(s_hint / self.spacing) - half
-        s, d = _project(self.coef, self.s_knots, self.points, x, y, i0, 2 * half + 1, self.length)
-        if abs(d) > window:
-            return _project(self.coef, self.s_knots, self.points, x, y, 0, n, self.length)
-        return s, d
+        return project_near(self.coef, self.s_knots, self.points, self.spacing, self.length, x, y,
+                            -1.0 if s_hint is None else s_hint, window)
 
     def relative_heading(self, s: float, yaw: float) -> float:
         return float(wrap_angle(yaw - self.at(s)[2]))
@@ -122,6 +115,28 @@ def _at(coef, knots, spacing, s):
     px, py, dx, dy, ddx, ddy = _eval(coef, i, s - knots[i])
     norm = np.sqrt(dx * dx + dy * dy)
     return px, py, np.arctan2(dy, dx), (dx * ddy - dy * ddx) / (norm * norm * norm)
+
+
+@numba.njit(cache=True)
+def project_near(coef, knots, points, spacing, length, x, y, s_hint, window):
+    """``ClosedCurve.project`` (compiled, for callers in numba too): with a hint (``s_hint`` >= 0) the nearest knot
+    within +-``window`` m of it, the global search if the result is farther than ``window`` from the curve; without
+    one (``s_hint`` < 0) the global search."""
+    n = points.shape[0]
+    if s_hint < 0.0:
+        return _project(coef, knots, points, x, y, 0, n, length)
+    half = min(int(window / spacing) + 1, n // 2)
+    i0 = int(s_hint / spacing) - half
+    s, d = _project(coef, knots, points, x, y, i0, 2 * half + 1, length)
+    if abs(d) > window:
+        return _project(coef, knots, points, x, y, 0, n, length)
+    return s, d
+
+
+@numba.njit(cache=True)
+def curve_at(coef, knots, spacing, length, s):
+    """``ClosedCurve.at`` for callers in numba: (x, y, heading, curvature) at s, any s (wrapped onto the loop)."""
+    return _at(coef, knots, spacing, s % length)
 
 
 @numba.njit(cache=True, fastmath=True)
