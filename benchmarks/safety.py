@@ -7,7 +7,7 @@ same seeded residuals are also driven unfiltered, for the rear-axle violations i
     python -m benchmarks.safety --steps 1500 --seeds 0 1 2 --horizon 0.8 --backup-speed 0   # a variant's violations
     python -m benchmarks.safety --steps 1200 --residual-scale 0 --budget-ms 100 [--margin 0.05]   # MAP alone
 
-The filter is single-threaded (Python plus serial numba kernels); the times are wall times per call.
+The filter is single-threaded (its rollouts are one compiled numba call each); the times are wall times per call.
 """
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ import numpy as np
 from controllers import make_controller
 from envs.sim import SimCar, SimEffects, VehicleParams, load_tires
 from envs.tracks import load_track
+from rl_env.factory import group_config
 from rl_env.safety import SafetyFilter
 
 STEER_RESIDUAL, SPEED_RESIDUAL = 0.15, (-0.5, 2.0)  # the residual action box (conf/train.yaml's rl node)
@@ -32,7 +33,7 @@ def drive(steps: int, seed: int, filtered: bool, horizon: float = 1.2, backup_sp
     the track is put back on the raceline."""
     tires, vehicle = load_tires("turbo"), VehicleParams()
     track = load_track("c_track", tires=tires)
-    base = make_controller({"name": "map"}, track, vehicle, "turbo")
+    base = make_controller(group_config("controller", "map"), track, vehicle, "turbo")  # the shipped, tuned MAP
     sf = (SafetyFilter(track, vehicle, tires, base, base, horizon=horizon, margin=margin, backup=(0.0, backup_speed),
                        budget_s=budget_s)
           if filtered else None)  # by default as in a run (conf/safety/model.yaml, the slowest speed residual)

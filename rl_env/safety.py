@@ -42,8 +42,9 @@ a corner, so that even the fallback leaves the track just after the horizon: in 
 left in training followed about a second of fallbacks, and those in ``benchmarks.safety`` are of this kind), a
 boundary cut between two ticks (up to v * 25 ms of path), a mismatch of model and car beyond the margin (10 % less
 grip and 20 ms more delay kept 38 % of the violations away, against 85 % on the nominal car); and the fallback
-itself is not checked. Where the car (or the raceline: MAP passes within ~4 cm of the C-track's wall at two places)
-is within ``margin`` of a boundary no candidate is safe and the fallback drives. It is a filter, not a guarantee.
+itself is not checked. Where the car is within ``margin`` of a boundary no candidate is safe and the fallback
+drives; a base that itself passes that close (the shipped MAP does not on the built-in tracks; MAP with the default
+``PursuitParams`` does at two places of the C-track) is braked there. It is a filter, not a guarantee.
 
 In a run (``safety=model``, ``conf/safety/model.yaml``; :class:`SafetyConfig`) it acts on every RL step of
 ``rl_env.env.RacingEnv`` on top of the paper's heading filter; an intervention is a ``safety`` event in
