@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from collectors.shared_state import RunDirLock
+from collectors.run_lock import RunDirLock
 
 RUN = ["controller=map", "deploy=false", "baseline=false"]
 

@@ -208,7 +208,9 @@ def run_config(realtime: bool, loss_mode: str, warmup: int, overrides=()) -> dic
 
 def run(env: str, seconds: float, mode: str, realtime: bool, loss_mode: str, env_kwargs: dict,
         run_dir: Path | None, warmup: int, overrides=()) -> dict:
-    from pipeline.learner import LearnerConfig, run_async, run_sync
+    from pipeline.learner.config import LearnerConfig
+    from pipeline.learner.orchestrator import run_async
+    from pipeline.learner.single_process import run_sync
     from rl_env.factory import rl_config
 
     factory = resolve(env)

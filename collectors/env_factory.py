@@ -15,7 +15,7 @@ from torchrl.data import Unbounded
 from torchrl.envs import GymWrapper, default_info_dict_reader
 
 from collectors.buffer import STORED_ACTION, STREAM
-from collectors.shared_state import RunDirLock
+from collectors.run_lock import RunDirLock
 from rl_env.env import Curricula
 from rl_env.factory import make_rl_env
 

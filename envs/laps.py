@@ -4,6 +4,8 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
 
 @dataclass
 class Lap:
@@ -98,3 +100,10 @@ class LapCounter:
     @property
     def progress(self) -> float:
         return self._progress
+
+
+def lap_time_stats(times: list[float]) -> dict:
+    """t_min, t_max, t_mean and the sample standard deviation sigma of some lap times (None where undefined)."""
+    t = np.asarray(times, dtype=float)
+    return {"t_min": float(t.min()) if len(t) else None, "t_max": float(t.max()) if len(t) else None,
+            "t_mean": float(t.mean()) if len(t) else None, "sigma": float(t.std(ddof=1)) if len(t) > 1 else None}

@@ -2,10 +2,21 @@
 come from the YAML (the one source of the defaults), checked here."""
 from __future__ import annotations
 
+import os
+import shutil
 from dataclasses import dataclass
 from typing import Any, Mapping
 
 from envs.world import from_mapping
+
+# sac.activation: name -> the torch.nn class of it (losses.networks); here without torch, for the input checks
+ACTIVATIONS = {"relu": "ReLU", "elu": "ELU", "tanh": "Tanh", "silu": "SiLU", "gelu": "GELU", "leaky_relu": "LeakyReLU"}
+UPDATE_MODES = ("fast_bf16", "torchrl")  # sac.update: the hand-written update (losses.sac_grads), or SACLoss + autograd
+
+
+def cxx_compiler() -> str | None:
+    """The C++ compiler inductor will call (``$CXX``, else ``g++``: its default on Linux), if it is installed."""
+    return shutil.which(os.environ.get("CXX", "g++"))
 
 
 @dataclass(frozen=True)

@@ -8,12 +8,13 @@ from torch import nn
 from torchrl.data import Bounded
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 
+from losses.config import ACTIVATIONS as ACTIVATION_CLASSES
+
 OBS = "observation"
 ACTION = "action"
 
 # the activations ``sac.activation`` may name; the fused update applies the same ones (losses/sac.py)
-ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "elu": nn.ELU, "tanh": nn.Tanh, "silu": nn.SiLU,
-                                           "gelu": nn.GELU, "leaky_relu": nn.LeakyReLU}
+ACTIVATIONS: dict[str, type[nn.Module]] = {name: getattr(nn, cls) for name, cls in ACTIVATION_CLASSES.items()}
 
 
 def activation_class(name: str) -> type[nn.Module]:

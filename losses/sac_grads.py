@@ -28,8 +28,6 @@ same losses and, in fp32, the same gradients (tests/test_losses.py, for every ac
 from __future__ import annotations
 
 import math
-import os
-import shutil
 from typing import Callable
 
 import torch
@@ -54,11 +52,6 @@ _ACTIVATIONS: dict[str, tuple[Callable[[Tensor], Tensor], Callable[[Tensor, Tens
     "gelu": (F.gelu, lambda g, x, y: aten.gelu_backward(g, x)),
 }
 _NEEDS_INPUT = ("silu", "gelu")  # their derivative needs the activation's input, the others its output
-
-
-def cxx_compiler() -> str | None:
-    """The C++ compiler inductor will call (``$CXX``, else ``g++``: its default on Linux), if it is installed."""
-    return shutil.which(os.environ.get("CXX", "g++"))
 
 
 class SACGrads:

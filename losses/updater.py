@@ -22,10 +22,10 @@ import torch
 from tensordict import TensorDict
 from torchrl.objectives import SoftUpdate
 
+from losses.config import UPDATE_MODES as MODES
 from losses.sac import FastSACLoss, batch_tensors
 from losses.sac_grads import SACGrads
 
-MODES = ("fast_bf16", "torchrl")
 log = logging.getLogger("losses.updater")
 
 

@@ -12,7 +12,6 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from pipeline.runs.errors import INPUT_ERRORS, input_error, remove_unused_run_dir
-from pipeline.runs.protocol import drive
 from rl_env.factory import make_world
 
 
@@ -24,6 +23,8 @@ def main(cfg: DictConfig) -> None:
     except INPUT_ERRORS as e:
         remove_unused_run_dir(run_dir)
         input_error(e, "pipeline.drive")
+    from pipeline.runs.protocol import drive  # torch and matplotlib: imported once the input has passed its checks
+
     tires, track, car, controller = world.tires, world.track, world.car, world.controller
     trace = drive(car, controller, track, until=lambda laps: len(laps) >= cfg.laps, max_time=cfg.max_time)
     with open(run_dir / "laps.csv", "w", newline="") as f:

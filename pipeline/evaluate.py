@@ -23,10 +23,10 @@ from pipeline.learner.checkpoint import CHECKPOINT_NAME, previous, read_checkpoi
 from pipeline.reporting.tables import format_table
 from pipeline.runs.config import policy_name
 from pipeline.runs.errors import INPUT_ERRORS, input_error, remove_unused_run_dir
-from pipeline.runs.figures import LapProfile
-from pipeline.runs.protocol import run_protocol, write_run
-from pipeline.runs.runner import deploy_trained
 from rl_env.factory import make_world
+
+# The protocol and the run stack (torch, TorchRL, matplotlib: ~10 s to import on a slow CPU) are imported once the
+# input has passed its checks, so that bad input is reported in a second or two.
 
 
 def policy_run(policy: str) -> tuple[Path, Path, dict]:
@@ -50,6 +50,9 @@ def evaluate_policy(cfg: DictConfig, run_dir: Path) -> dict:
     """The trained policy of ``cfg.policy`` through the protocol on this config's track, tires and car: the
     run's own base controller, observation and safety settings, its curricula frozen at their end-of-training values."""
     run, ckpt, trained = policy_run(cfg.policy)
+    from pipeline.runs.figures import LapProfile
+    from pipeline.runs.runner import deploy_trained
+
     here = OmegaConf.to_container(cfg, resolve=True)
     c = {**trained, "track": here["track"], "tires": here["tires"], "env": here["env"], "seed": here["seed"],
          "deploy_cfg": {**trained["deploy_cfg"], "clean_laps": cfg.clean_laps, "max_laps": cfg.max_laps,
@@ -70,6 +73,9 @@ def evaluate_config(cfg: DictConfig, run_dir: Path) -> dict:
     if cfg.deploy_safety is not None:
         raise ConfigError(f"deploy_safety={cfg.deploy_safety}: a classical controller drives unguarded; it applies with policy=")
     world = make_world(cfg, seed=cfg.seed)
+    from pipeline.runs.figures import LapProfile
+    from pipeline.runs.protocol import run_protocol, write_run
+
     tires, track, car, controller = world.tires, world.track, world.car, world.controller
     trace, metrics = run_protocol(car, controller, track, cfg.clean_laps, cfg.max_laps, cfg.max_time)
     reference = LapProfile.load(Path(cfg.reference) / "best_lap.npz") if cfg.reference else None

@@ -40,9 +40,10 @@ from pipeline.reporting.tables import format_table
 from pipeline.runs.config import baseline_config, policy_name
 from pipeline.runs.directory import read_events, write_failure
 from pipeline.runs.errors import INPUT_ERRORS, input_error, one_line, remove_unused_run_dir
-from pipeline.runs.figures import plot_training
-from pipeline.runs.runner import open_run, run
 from pipeline.runs.validate import validate_train_config
+
+# The run stack (torch, TorchRL, matplotlib: ~10 s to import on a slow CPU) is imported in main() once the config
+# has passed its checks, so that bad input is reported in a second or two, not after the imports.
 
 log = logging.getLogger("pipeline.train")
 
@@ -57,6 +58,8 @@ OmegaConf.register_new_resolver("parallel_runs", parallel_runs, replace=True)
 
 
 def print_result(summary: dict, cfg: DictConfig, run_dir: Path) -> None:
+    from pipeline.runs.figures import plot_training
+
     plain = OmegaConf.to_container(cfg, resolve=True)
     first = next((b for b in summary.get("baselines", []) if b["dir"] == "baseline"), None)
     plot_training(run_dir, read_events(run_dir / "events.csv"),
@@ -95,6 +98,8 @@ def main(cfg: DictConfig) -> None:
             if isinstance(cfg.init_from, str):  # the saved config names the file wherever the run goes on
                 cfg.init_from = str(Path(cfg.init_from).absolute())
             validate_train_config(OmegaConf.to_container(cfg, resolve=True))
+        from pipeline.runs.runner import open_run, run
+
         run_dir, cfg, summary = open_run(cfg, run_dir, list(HydraConfig.get().overrides.task))
         started = True
         summary = run(cfg, run_dir, summary)

@@ -287,7 +287,7 @@ class _Probe:
 def _learner_cfg(overrides=(), **plumbing):
     """The learner config of conf/train.yaml (with Hydra ``overrides``) for the toy env; checkpoints
     only at exit; ``plumbing`` overrides the process constants."""
-    from pipeline.learner import LearnerConfig
+    from pipeline.learner.config import LearnerConfig
     from rl_env.factory import default_config
 
     cfg = LearnerConfig.from_run_config(default_config(list(overrides)), obs_dim=OBS_DIM, **plumbing)
@@ -296,7 +296,7 @@ def _learner_cfg(overrides=(), **plumbing):
 
 @pytest.fixture(scope="module")
 def async_run(tmp_path_factory):
-    from pipeline.learner import run_async
+    from pipeline.learner.orchestrator import run_async
 
     run_dir = tmp_path_factory.mktemp("async_run")
     cfg = _learner_cfg(["sac.buffer_size=20000", "sac.warmup_frames=256"], metrics_every_updates=20,
@@ -341,7 +341,7 @@ def test_killed_trainer_reported_and_acting_goes_on(async_run):
 @pytest.mark.slow
 def test_trainer_exception_reported_with_traceback(tmp_path):
     """A trainer that raises: its traceback is reported, the acting side keeps stepping."""
-    from pipeline.learner import run_async
+    from pipeline.learner.orchestrator import run_async
 
     # sac.update is checked by SACUpdater, which the trainer process builds: it raises there
     cfg = _learner_cfg(["sac.buffer_size=5000", "sac.update=no-such-mode"], log_every_s=1e9,

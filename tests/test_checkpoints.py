@@ -10,7 +10,7 @@ import sys
 import pytest
 import torch
 
-from collectors.shared_state import RunDirBusy, RunDirLock
+from collectors.run_lock import RunDirBusy, RunDirLock
 from losses import make_sac
 from losses.config import SACConfig
 from pipeline.learner.checkpoint import CheckpointError, load_checkpoint, previous, read_checkpoint, save_checkpoint

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from collectors.shared_state import RunDirLock
+from collectors.run_lock import RunDirLock
 
 pytestmark = pytest.mark.slow
 

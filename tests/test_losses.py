@@ -121,9 +121,10 @@ def test_hand_written_update_matches_sacloss_any_shape(obs_dim, act_dim, hidden,
 def test_compiled_update_matches_sacloss():
     """sac.compile: the torch.compile'd update (bf16) gives SACLoss's losses and gradients within the bf16
     tolerance of the eager one (inductor rounds its fused intermediates less often than eager bf16 does)."""
+    from losses.config import cxx_compiler
     from losses.networks import make_actor_critic
     from losses.sac import FastSACLoss, batch_tensors
-    from losses.sac_grads import SACGrads, cxx_compiler
+    from losses.sac_grads import SACGrads
     from tests.batches import random_batch
 
     if cxx_compiler() is None:

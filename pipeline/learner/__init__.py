@@ -1,9 +1,4 @@
 """The SAC learner's processes: the trainer (``trainer.py``), the async orchestrator that runs it
 beside the acting process (``orchestrator.py``), the one-process ablation (``single_process.py``),
-checkpoints (``checkpoint.py``) and the learner's config (``config.py``)."""
-from pipeline.learner.checkpoint import CHECKPOINT_NAME, load_checkpoint
-from pipeline.learner.config import AlgoConfig, LearnerConfig
-from pipeline.learner.orchestrator import run_async
-from pipeline.learner.single_process import run_sync
-
-__all__ = ["CHECKPOINT_NAME", "AlgoConfig", "LearnerConfig", "load_checkpoint", "run_async", "run_sync"]
+checkpoints (``checkpoint.py``) and the learner's config (``config.py``). Import from the modules: the input checks
+of the commands read ``config`` and ``checkpoint`` without the processes' torch stack."""

@@ -8,10 +8,10 @@ import logging
 import os
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import torch
-
-from collectors.shared_state import SharedCounters
+if TYPE_CHECKING:
+    from collectors.shared_state import SharedCounters
 
 log = logging.getLogger("pipeline.learner")
 
@@ -33,6 +33,8 @@ def save_checkpoint(path: Path, actor, loss, updater, counters: SharedCounters |
         "time": time.time(),
         **(extra or {}),
     }
+    import torch  # here, not at the top: the commands' input checks import this module for CheckpointError
+
     tmp = path.with_suffix(".tmp")
     with open(tmp, "wb") as f:
         torch.save(state, f)
@@ -56,6 +58,8 @@ class CheckpointError(RuntimeError):
 def read_checkpoint(path: Path) -> dict:
     """The latest readable checkpoint: ``path``, or the one before it if ``path`` is missing, cut
     short or corrupt (a write interrupted by a kill or a full disk), with a warning saying so."""
+    import torch  # as in save_checkpoint
+
     path = Path(path)
     errors = []
     for candidate in (path, previous(path)):

@@ -107,7 +107,7 @@ def run_async(env_factory: Callable, run_dir: Path | str, *, cfg: LearnerConfig,
     placeholder + MultiStepTransform(3, 0.96)). ``resume_from``: a trainer checkpoint (actor,
     critics, optimizers, counters); ``resume_buffer``: map ``run_dir/buffer`` in place, with every
     transition written before (``collectors.buffer.recover_buffer``); ``lock_dir``: the run directory
-    the trainer holds (``collectors.shared_state.RunDirLock``). ``init_from``: without ``resume_from``, a
+    the trainer holds (``collectors.run_lock.RunDirLock``). ``init_from``: without ``resume_from``, a
     checkpoint whose networks and entropy coefficient the run starts from (fresh optimizer, counters, buffer).
     ``on_tick(state)``: called every orchestrator tick (~10 ms) with a :class:`RunState`
     (e.g. ``state.counters.request_stop()``).

@@ -20,7 +20,8 @@ import torch.multiprocessing as mp
 from tensordict import TensorDict
 
 from collectors.buffer import UniformBatchSampler, buffer_ready
-from collectors.shared_state import RunDirLock, SharedCounters, SharedWeights
+from collectors.run_lock import RunDirLock
+from collectors.shared_state import SharedCounters, SharedWeights
 from losses import make_sac
 from losses.updater import SACUpdater
 from pipeline.learner.checkpoint import CHECKPOINT_NAME, load_checkpoint, save_checkpoint

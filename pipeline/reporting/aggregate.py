@@ -11,9 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from envs.laps import lap_time_stats
 from pipeline.runs.config import baseline_config, policy_name
 from pipeline.runs.directory import Run, read_laps
-from pipeline.runs.protocol import lap_time_stats
 
 # override keys that name a run's condition or seed, or that the arm's name already says
 _NOT_ARM = {"seed", "track", "tires", "variant", "experiment", "resume", "controller", "mode", "algo.async",

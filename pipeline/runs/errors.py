@@ -9,7 +9,7 @@ from pathlib import Path
 from hydra.errors import HydraException
 from omegaconf.errors import OmegaConfBaseException
 
-from collectors.shared_state import RunDirBusy
+from collectors.run_lock import RunDirBusy
 from envs.tracks import TrackFileError
 from envs.world import ConfigError
 from pipeline.learner.checkpoint import CheckpointError

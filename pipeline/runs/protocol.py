@@ -17,7 +17,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from controllers.base import Controller
 from envs.car import Car
-from envs.laps import Lap
+from envs.laps import Lap, lap_time_stats
 from envs.monitor import RaceMonitor
 from envs.tracks.track import Track
 from pipeline.runs.figures import LapProfile, lap_profile, planned_profile, plot_deployment
@@ -84,13 +84,6 @@ def deployment_metrics(laps: list[Lap], clean_target: int = 20) -> dict:
     return {**lap_time_stats(times), "n_bound": int(sum(lap.violations for lap in upto)),
             "n_filter": int(sum(lap.filter_stops for lap in upto)), "n_laps": len(upto),
             "laps_clean": len(times), "complete": len(times) == clean_target}
-
-
-def lap_time_stats(times: list[float]) -> dict:
-    """t_min, t_max, t_mean and the sample standard deviation sigma of some lap times (None where undefined)."""
-    t = np.asarray(times, dtype=float)
-    return {"t_min": float(t.min()) if len(t) else None, "t_max": float(t.max()) if len(t) else None,
-            "t_mean": float(t.mean()) if len(t) else None, "sigma": float(t.std(ddof=1)) if len(t) > 1 else None}
 
 
 # --- the protocol runs ------------------------------------------------------------------------------

@@ -13,12 +13,14 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from collectors.buffer import make_write_transforms
-from collectors.shared_state import RunDirLock
+from collectors.run_lock import RunDirLock
 from collectors.transforms import HDRA
 from envs.world import ConfigError
 from losses.networks import make_actor_critic
-from pipeline.learner import LearnerConfig, load_checkpoint, run_async, run_sync
-from pipeline.learner.checkpoint import previous
+from pipeline.learner.checkpoint import load_checkpoint, previous
+from pipeline.learner.config import LearnerConfig
+from pipeline.learner.orchestrator import run_async
+from pipeline.learner.single_process import run_sync
 from pipeline.runs import stages
 from pipeline.runs.config import baseline_config, on_track, policy_name
 from pipeline.runs.directory import FAILURE, SUMMARY, read_events, read_json, write_json

@@ -18,10 +18,7 @@ from typing import Any, Callable, Mapping
 from envs.sim import LidarConfig, SimEffects
 from envs.tracks import BUILTIN_TRACKS
 from envs.world import ConfigError, from_mapping, make_tires, make_track, make_vehicle
-from losses.config import SACConfig
-from losses.networks import ACTIVATIONS
-from losses.sac_grads import cxx_compiler
-from losses.updater import MODES
+from losses.config import ACTIVATIONS, UPDATE_MODES, SACConfig, cxx_compiler
 from pipeline.learner.checkpoint import check_networks
 from pipeline.learner.config import AlgoConfig, LearnerConfig
 from rl_env.domains import DomainRanges
@@ -189,7 +186,7 @@ def check_sac(cfg: Mapping) -> None:
     if entropy != "auto" and not (is_number(entropy) and math.isfinite(entropy)):
         raise bad("sac.target_entropy", entropy, "must be auto or a number")
     choice(cfg, "sac.activation", ACTIVATIONS)
-    choice(cfg, "sac.update", MODES)
+    choice(cfg, "sac.update", UPDATE_MODES)
     flag(cfg, "sac.compile")
     if get(cfg, "sac.compile") and get(cfg, "sac.update") == "fast_bf16" and cxx_compiler() is None:
         raise bad("sac.compile", True, "needs a C++ compiler for torch.compile (g++ on PATH, or $CXX); "
