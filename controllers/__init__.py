@@ -1,4 +1,4 @@
-"""Classical base controllers (pure numpy): Pure Pursuit, MAP, Follow-the-Gap."""
+"""Classical base controllers (numpy, the pursuit law compiled with numba): Pure Pursuit, MAP, Follow-the-Gap."""
 from __future__ import annotations
 
 from dataclasses import fields

@@ -10,7 +10,7 @@ MAX_SPEED = 10.0
 
 
 class Controller(ABC):
-    """A classical racing controller. Pure numpy: no ROS, no torch."""
+    """A classical racing controller. numpy (and numba): no ROS, no torch."""
 
     rate_hz: float = 40.0
     #: whether the controller follows the raceline (PP, MAP) or only reacts to the LiDAR (FTG)

@@ -27,6 +27,10 @@ from envs.tracks.curve import curve_at, project_near
 from envs.tracks.track import Raceline
 
 PP_LAW, MAP_LAW = 0, 1  # steering laws of pursuit_command: no-slip geometry, or the MAP look-up table
+# The kernels divide as numpy does (error_model="numpy": x / 0 is inf, as the law's numpy version gave), so that a
+# degenerate look-ahead never raises in the 40 Hz loop. numba's cache tracks only the file of the function it
+# caches: after editing a kernel these call in another file (envs/tracks/curve.py, map_lut.py, envs/fastmath.py,
+# envs/sim/dynamics.py), delete the __pycache__/*.nbi and *.nbc files of this one and of rl_env/safety.py.
 WINDOW = 3.0  # m: the Frenet projection searches this far around the last tick's s (ClosedCurve.project's default)
 # a table for the PP law, which reads none (numba needs arrays of the right types)
 _NO_LUT = (np.zeros(1), np.zeros(1), np.zeros((1, 1)), np.zeros(1, np.int64), 1.0)
@@ -101,7 +105,7 @@ class PurePursuit(PursuitBase):
     law = PP_LAW
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def steering_law(p: np.ndarray, law: int, lut: tuple, eta: float, L: float, v_x: float) -> float:
     """PP: atan(2 wheelbase sin(eta) / L). MAP: the table's steering for the lateral acceleration 2 v^2 sin(eta) / L
     at the car's speed; below the table's lowest speed the model is kinematic (steering depends on the curvature
@@ -113,13 +117,13 @@ def steering_law(p: np.ndarray, law: int, lut: tuple, eta: float, L: float, v_x:
     return lut_steer(lut[0], lut[1], lut[2], lut[3], lut[4], v, 2.0 * v * v * np.sin(eta) / L)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def lookahead_distance(p: np.ndarray, v: float, d: float) -> float:
     """L = offset + gain * v within [min, max], and at least sqrt(2) |d|: a point ahead of a car off the line."""
     return min(max(p[P_OFFSET] + p[P_GAIN] * v, p[P_LMIN], math.sqrt(2.0) * abs(d)), p[P_LMAX])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def aim(rl: tuple, x: float, y: float, yaw: float, s_target: float) -> tuple[float, float]:
     """(eta, distance) of the raceline point at ``s_target`` in the car frame."""
     tx, ty, _, _ = curve_at(rl[0], rl[1], rl[3], rl[4], s_target)
@@ -129,7 +133,7 @@ def aim(rl: tuple, x: float, y: float, yaw: float, s_target: float) -> tuple[flo
     return math.atan2(ly, lx), math.hypot(lx, ly)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def pursuit_command(rl: tuple, p: np.ndarray, law: int, lut: tuple, x: float, y: float, yaw: float, v_x: float,
                     s_hint: float, steer_prev: float) -> tuple[float, float, float, float]:
     """One tick of the pursuit law: (steering, speed) unclipped, and the new (s, steering) state.

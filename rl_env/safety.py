@@ -176,7 +176,8 @@ class SafetyFilter:
         x0, y0, yaw0, _ = self.curve.at(0.0)
         # load the compiled kernels now, not within a step's budget: the rollout (with the controller) and the fallback
         self.predict(CarState(0.0, x0, y0, yaw0, 1.0, 0.0, 0.0), (0.0, 0.0))
-        copy.copy(fallback)(CarState(0.0, x0, y0, yaw0, 1.0, 0.0, 0.0))
+        if fallback is not None:
+            copy.copy(fallback)(CarState(0.0, x0, y0, yaw0, 1.0, 0.0, 0.0))
         self.steps = self.interventions = self.fallbacks = self.timeouts = self.errors = 0
 
     def inside(self, x: float, y: float, s_hint: float | None = None) -> tuple[bool, float]:
@@ -209,7 +210,7 @@ class SafetyFilter:
         status, count = _rollout(
             x, first, self.p, self.l_r, self.dt, self.delay, self.n_ticks, self.n_step, float(residual[0]),
             float(residual[1]), self.base is not None, self.backup[0], self.backup[1], fallback_speed(state.v_x),
-            last_command is not None, *(last_command or (0.0, 0.0)), *ctrl.kernel_args,
+            last_command is not None, *(last_command if last_command is not None else (0.0, 0.0)), *ctrl.kernel_args,
             -1.0 if ctrl._s is None else ctrl._s, ctrl._steer,
             c.coef, c.s_knots, c.points, c.spacing, c.length, self._left, self._right, rear)
         if status < 0:
@@ -320,6 +321,8 @@ def _rollout(x, first, p, l_r, dt, delay, n_ticks, n_step, res_steer, res_speed,
         if delay > 0.0:
             integrate(x, prev_steer, prev_speed, p, delay, 1)
         integrate(x, steer, speed, p, dt - delay, 1)
+        if not _finite(x):
+            return -1, k
         prev_steer, prev_speed = steer, speed
         rear[k, 0] = x[X] - l_r * math.cos(x[PSI])
         rear[k, 1] = x[Y] - l_r * math.sin(x[PSI])
