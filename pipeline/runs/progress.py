@@ -47,7 +47,8 @@ class TrainingMonitor:
             block = state.counters.env_steps // CURRICULA_SAVE_STEPS
             if block != self._snapshot_block:  # the driving time in curricula.json moves on every block of steps
                 self._snapshot_block = block
-                self.snapshots(state, self._driven())
+                curricula = self._curricula()  # read once: the driving time and the curricula of one moment
+                self.snapshots(state, curricula.get("driven_s", self._driven0), curricula or None)
         now = time.monotonic()
         if now < self._next:
             return
@@ -70,11 +71,15 @@ class TrainingMonitor:
                                  f"best {self.best_lap or float('nan'):.2f}s alpha {m['alpha']:.3f}", refresh=False)
         self.bar.refresh()
 
-    def _driven(self) -> float:
+    def _curricula(self) -> dict:
+        """The acting process's curricula.json (its driving time and curricula), {} before its first write."""
         try:
-            return json.loads((self.run_dir / "curricula.json").read_text())["driven_s"]
-        except (FileNotFoundError, json.JSONDecodeError, KeyError):
-            return self._driven0
+            return json.loads((self.run_dir / "curricula.json").read_text())
+        except (FileNotFoundError, json.JSONDecodeError):
+            return {}
+
+    def _driven(self) -> float:
+        return self._curricula().get("driven_s", self._driven0)
 
     def _log_events(self, steps: int) -> None:
         path = self.run_dir / "events.csv"

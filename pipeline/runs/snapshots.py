@@ -7,7 +7,6 @@ at most ``algo.sync_every_steps`` later) with the curricula of that moment, take
 tick at or after the minute (the driving time it was taken at is recorded: ~5 s later in simulation)."""
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
@@ -34,15 +33,15 @@ class PolicySnapshots:
         self.due = sorted(m for m in minutes if driven_before_s < 60.0 * m < budget_s
                           and not snapshot_path(run_dir, m).is_file())
 
-    def __call__(self, state, driven_s: float) -> None:
+    def __call__(self, state, driven_s: float, curricula: dict | None) -> None:
+        """``driven_s`` and ``curricula`` from one read of curricula.json: the file moves on while the run drives."""
         while self.due and driven_s >= 60.0 * self.due[0]:
             minutes = self.due.pop(0)
             _, weights = state.weights.read()
-            curricula = self.run_dir / "curricula.json"
             snapshot = {"actor": {k: v.clone() for k, v in weights.flatten_keys(".").items()},
                         "minutes": minutes, "driven_s": driven_s, "env_steps": state.counters.env_steps,
                         "updates": state.counters.updates,
-                        "curricula": json.loads(curricula.read_text()) if curricula.is_file() else None}
+                        "curricula": curricula}
             path = snapshot_path(self.run_dir, minutes)
             tmp = path.with_suffix(".tmp")
             torch.save(snapshot, tmp)
