@@ -23,10 +23,23 @@ def y_track(turbo):
     return load_track("y_track", tires=turbo)
 
 
+ROS_FILES = ("test_ros_", "test_safety_ros")  # the tests that start DDS participants (rclpy)
+
+
+def pytest_collection_modifyitems(items):
+    """Under pytest-xdist (``-n``), the ROS tests run one after another on one worker: each starts DDS
+    participants on its own domain, but two at a time on 2 cores would miss their wall-clock deadlines."""
+    for item in items:
+        if item.path.name.startswith(ROS_FILES):
+            item.add_marker(pytest.mark.xdist_group("ros"))
+
+
 def pytest_terminal_summary(terminalreporter, config):
-    """The fault-injection test's kills, listed in the output of every run that ran it."""
-    log = getattr(config, "fault_injection_log", None)
-    if log:
-        terminalreporter.section("fault injection: kills and resumes (tests/test_crash_resume.py)")
-        for line in log:
-            terminalreporter.write_line(line)
+    """The fault-injection test's kills, listed in the output of every run that ran it (the test
+    records them as a user property, which pytest-xdist carries from its worker to this process)."""
+    for report in terminalreporter.stats.get("passed", []) + terminalreporter.stats.get("failed", []):
+        log = dict(getattr(report, "user_properties", [])).get("fault_injection_log")
+        if report.when == "call" and log:
+            terminalreporter.section("fault injection: kills and resumes (tests/test_crash_resume.py)")
+            for line in log:
+                terminalreporter.write_line(line)

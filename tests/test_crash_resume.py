@@ -163,7 +163,7 @@ def test_a_run_killed_again_and_again_resumes_to_the_end_with_its_transitions(tm
     the next start."""
     run_dir = tmp_path / "run"
     proc, hydra_dir, starts, kills, log = start(run_dir), run_dir, 1, [], [f"seed {SEED}"]
-    request.config.fault_injection_log = log  # listed in the terminal summary (tests/conftest.py)
+    request.node.user_properties.append(("fault_injection_log", log))  # listed in the terminal summary (conftest.py)
     in_buffer = 0  # transitions the buffer of the current start began with
     plan = kill_plan(full=os.environ.get("CRASH_CHAIN") == "full")
     for kind, point, at in plan:

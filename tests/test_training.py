@@ -25,11 +25,14 @@ def train(*overrides, timeout=600):
 
 
 def test_short_training_learns_to_beat_a_slow_base_controller(tmp_path):
-    """Easy setting: PP at 60 % of the planned speed, a small steering residual. Three minutes of
+    """Easy setting: PP at 60 % of the planned speed, a small steering residual and at most 1 m/s more speed
+    (which stays under the grip-planned speed: a policy that learns to slide past it, as +2 m/s allows, drives
+    fast but trips the heading filter in most deployment laps on some seeds). Three minutes of
     driving are enough for the residual policy to learn to add speed where it can: through the
     deployment protocol (its clean laps' t_mean; an occasional clipped corner is recovered from) it is
     much faster than the base controller and than the untrained policy."""
-    overrides = ["controller=pp", "controller.speed_scale=0.6", "rl.steer_residual=0.05", "minutes=3",
+    overrides = ["controller=pp", "controller.speed_scale=0.6", "rl.steer_residual=0.05",
+                 "rl.speed_residual=[-0.5,1.0]", "minutes=3",
                  "deploy_cfg.clean_laps=3", "deploy_cfg.max_laps=10"]
     train(*overrides, f"hydra.run.dir={tmp_path}")
     s = json.loads((tmp_path / "summary.json").read_text())
