@@ -1,6 +1,8 @@
 """Shared fixtures: built-in tracks and tires are loaded once per session."""
 from __future__ import annotations
 
+import fcntl
+
 import pytest
 
 from envs.sim import load_tires
@@ -32,6 +34,27 @@ def pytest_collection_modifyitems(items):
     for item in items:
         if item.path.name.startswith(ROS_FILES):
             item.add_marker(pytest.mark.xdist_group("ros"))
+
+
+@pytest.fixture(autouse=True)
+def _alone_if_marked(request, tmp_path_factory, worker_id):
+    """Under pytest-xdist, a test marked ``alone`` (wall-clock deadlines of a fraction of a second) runs with no
+    test on another worker beside it. A turnstile of two file locks in the session's shared temp directory: the
+    marked test holds the turnstile, so no test starts, and waits for the running ones to finish."""
+    if worker_id == "master":  # one process: nothing runs beside any test
+        yield
+        return
+    root = tmp_path_factory.getbasetemp().parent  # shared by the workers of one session
+    with open(root / "turnstile.lock", "a") as turnstile, open(root / "running.lock", "a") as running:
+        fcntl.flock(turnstile, fcntl.LOCK_EX)
+        if request.node.get_closest_marker("alone"):
+            fcntl.flock(running, fcntl.LOCK_EX)
+            yield
+        else:
+            fcntl.flock(running, fcntl.LOCK_SH)
+            fcntl.flock(turnstile, fcntl.LOCK_UN)
+            yield
+    # closing the files released both locks
 
 
 def pytest_terminal_summary(terminalreporter, config):

@@ -91,6 +91,7 @@ def assert_stopped_after(recorder: DriveRecorder, t: float, limit: float) -> flo
     return min(s for s in stops if s > last_drive)
 
 
+@pytest.mark.alone  # the car's stop within 0.25-0.3 s of a kill
 def test_training_records_laps_and_transitions_and_a_killed_trainer_stops_the_car(bridge, tmp_path):
     _, recorder = bridge
     run = start_run(tmp_path)
@@ -116,6 +117,7 @@ def test_training_records_laps_and_transitions_and_a_killed_trainer_stops_the_ca
     assert "acting on RosCar" in acting_log and "halting the car: the training process died" in acting_log
 
 
+@pytest.mark.alone  # the car's stop within 0.25-0.3 s of a kill
 def test_a_killed_acting_process_leaves_a_stop_as_the_last_command(bridge, tmp_path):
     _, recorder = bridge
     run = start_run(tmp_path)

@@ -22,6 +22,7 @@ pytestmark = pytest.mark.slow  # starts training or ROS processes
 
 
 
+@pytest.mark.alone  # 40 Hz on the wall clock
 def test_round_trip_at_40_hz_without_loss(ros):  # noqa: F811
     """Reliable subscriptions with room for a lagging test process (on a shared 2-core machine), so any
     missing message is a transport loss, not the keep-last-5 sensor QoS dropping old samples."""
