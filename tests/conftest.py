@@ -1,4 +1,5 @@
-"""Shared fixtures: built-in tracks and tires are loaded once per session."""
+"""Shared fixtures (built-in tracks and tires, loaded once per session) and how the suite runs on pytest-xdist
+workers: the ROS tests on one worker, the `alone` tests with nothing beside them, the fault-injection log in the summary."""
 from __future__ import annotations
 
 import fcntl
