@@ -145,6 +145,7 @@ def test_a_killed_acting_process_leaves_a_stop_as_the_last_command(bridge, tmp_p
     assert (last[1], last[2]) == (0.0, 0.0)
 
 
+@pytest.mark.alone  # 5 s of wall-clock driving at 40 Hz: beside another test it drove 79 of the >100 commands asked
 def test_deploy_drives_a_checkpoint_and_ends_with_a_stop(bridge, tmp_path):
     import torch
     from hydra import compose, initialize_config_dir
