@@ -39,7 +39,7 @@ def pytest_collection_modifyitems(items):
 
 @pytest.fixture(autouse=True)
 def _alone_if_marked(request, tmp_path_factory):
-    """Under pytest-xdist, a test marked ``alone`` (wall-clock deadlines of a fraction of a second) runs with no
+    """Under pytest-xdist, a test marked ``alone`` (tight wall-clock deadlines or rates) runs with no
     test on another worker beside it. A turnstile of two file locks in the session's shared temp directory: the
     marked test holds the turnstile, so no test starts, and waits for the running ones to finish."""
     if not hasattr(request.config, "workerinput"):  # not an xdist worker: nothing runs beside any test
