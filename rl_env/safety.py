@@ -48,8 +48,9 @@ drives; a base that itself passes that close (the shipped MAP does not on the bu
 
 In a run (``safety=model``, ``conf/safety/model.yaml``; :class:`SafetyConfig`) it acts on every RL step of
 ``rl_env.env.RacingEnv`` on top of the paper's heading filter; an intervention is a ``safety`` event in
-events.csv with the change, and the transition stores the executed action (``action: executed``) or the
-proposed one with ``penalty`` off its reward (``action: proposed``).
+events.csv with the change, and the transition stores the proposed action with ``penalty`` off its reward
+(``action: proposed``, the default: the critic learns that a proposal the filter cuts pays less) or the executed one
+(``action: executed``: the policy never learns of the cut and leans on the filter, slower in deployment).
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The safety filter in a run (``safety=none|heading|model``): an unsafe residual is replaced before it drives,
-logged as a ``safety`` event, and the transition stores the executed action (or the proposed one with a
-penalty); ``safety=none`` has no heading filter; the deployment's setting follows ``deploy_cfg.safety``."""
+logged as a ``safety`` event, and the transition stores the proposed action with a penalty (the default) or
+the executed one; ``safety=none`` has no heading filter; the deployment's setting follows ``deploy_cfg.safety``."""
 from __future__ import annotations
 
 import csv
@@ -39,7 +39,7 @@ def test_the_filter_keeps_the_car_on_the_track_and_logs_what_it_changed(tmp_path
     (tmp_path / "h").mkdir()
     (tmp_path / "m").mkdir()
     _, heading = drive(["safety=heading"], tmp_path / "h")
-    env, model = drive(["safety=model", GENEROUS], tmp_path / "m")
+    env, model = drive(["safety=model", GENEROUS, "safety.action=executed"], tmp_path / "m")
     assert any(info["violation"] for info, _ in heading), "the unsafe action should leave the track unguarded"
     assert not any(info["violation"] for info, _ in model)
     intervened = [info for info, _ in model if info["safety"]]
@@ -56,7 +56,8 @@ def test_the_filter_keeps_the_car_on_the_track_and_logs_what_it_changed(tmp_path
 def test_action_proposed_stores_the_policy_action_with_the_penalty(tmp_path):
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
-    _, executed = drive(["safety=model", GENEROUS], tmp_path / "a", steps=20)
+    _, executed = drive(["safety=model", GENEROUS, "safety.action=executed", "safety.penalty=0"], tmp_path / "a",
+                        steps=20)
     _, proposed = drive(["safety=model", GENEROUS, "safety.action=proposed", "safety.penalty=1.5"], tmp_path / "b",
                         steps=20)
     assert any(info["safety"] for info, _ in proposed)

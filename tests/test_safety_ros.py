@@ -1,7 +1,7 @@
 """The model-based safety filter (``safety=model``, rl_env/safety.py) on the ROS car (``env=ros``), over real
 rclpy/DDS in the loopback-only namespace against the simulator node: from the odometry's state estimate and
 the track files alone it replaces a residual that would drive off the track, logs a ``safety`` event, stores
-the executed action, and the car stays inside; its pose handling uses the ROS car's ``rear_axle_offset``."""
+the executed action (``safety.action=executed``), and the car stays inside; its pose handling uses the ROS car's ``rear_axle_offset``."""
 from __future__ import annotations
 
 import csv
@@ -37,6 +37,7 @@ def test_the_model_filter_keeps_the_ros_car_on_the_track(ros, tmp_path):  # noqa
         cfg = compose("ros_run", overrides=[f"env.ros.domain_id={DOMAIN}", "env.ros.wait_for_data_s=60",
                                             "env.ros.stale_odom_s=0.3",  # tolerant of a loaded machine
                                             "controller=map", "safety=model", "safety.margin=0.2",
+                                            "safety.action=executed",  # what the car did reaches the buffer
                                             "safety.budget_ms=50"])  # no timeout on a loaded test machine
     cfg = OmegaConf.to_container(cfg, resolve=True)
     vehicle = make_vehicle(cfg["env"])

@@ -8,5 +8,10 @@ margin: 0.1         # m the rear axle keeps to both boundaries
 scales: [1.0, 0.5, 0.25, 0.0]   # residual scales tried, in order (0: the base alone)
 budget_ms: 5.0      # compute per RL step; past it the step falls back (counted as a timeout)
 delay: 0.02         # s: the actuation delay the model assumes (the car's; the simulator's is env.effects.actuation_delay)
-action: executed    # the action a transition stores: executed (what the car did) | proposed (the policy's)
-penalty: 0.0        # subtracted from the reward of a non-terminal step the filter changed (useful with action=proposed)
+# The learning signal of an intervention. proposed: the transition stores the policy's action with `penalty` off
+# its reward, so the critic learns that proposing an unsafe command pays less than proposing the safe one.
+# executed: it stores the command the filter applied, and the policy never learns that its proposal was cut; it
+# then leans on the filter (C-track, 3 seeds: ~2,000 interventions a battery, not ~300, and +3.8 % lap time
+# against the heading filter instead of -1.0 %: docs/results_reading.md, `safety`).
+action: proposed    # the action a transition stores: proposed (the policy's) | executed (what the car did)
+penalty: 2.0        # subtracted from the reward of a non-terminal step the filter changed (a step's progress reward is ~8)
