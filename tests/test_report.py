@@ -262,22 +262,24 @@ def test_a_report_generated_before_goes_into_a_combined_report_as_it_is(seeds_sw
 
 
 def test_a_safety_sweep_compares_violations_per_battery_against_the_heading_filter(tmp_path):
-    """safety=heading and safety=model arms, two seeds each, plus a variant that only its name tells apart (the
-    mismatch arm on the same track): violations and interventions per battery, the change against heading, the
-    deployment, and the cumulative-violations figure."""
+    """safety=heading and safety=model arms, two seeds each, a filter arm with other options (compared against the
+    same heading arm), plus a variant that only its name tells apart (the mismatch arm on the same track):
+    violations and interventions per battery, the change against heading, the deployment, and the
+    cumulative-violations figure."""
     root = tmp_path / "sweep"
     battery = {"number": 1, "track": "c_track", "driven_before_s": 0.0, "driven_after_s": 1200.0, "wall_start": 0.0}
-    runs = [("rl_map", "heading", 0, 10, 0), ("rl_map", "heading", 1, 6, 0), ("rl_map", "model", 0, 1, 40),
-            ("rl_map", "model", 1, 3, 60), ("mismatch", "model", 0, 5, 90)]
-    for variant, safety, seed, violations, interventions in runs:
+    runs = [("rl_map", "heading", 0, 10, 0, []), ("rl_map", "heading", 1, 6, 0, []), ("rl_map", "model", 0, 1, 40, []),
+            ("rl_map", "model", 1, 3, 60, []), ("rl_map", "model", 0, 4, 200, ["safety.action=executed"]),
+            ("mismatch", "model", 0, 5, 90, [])]
+    for variant, safety, seed, violations, interventions, options in runs:
         events = [(1.0 + k, 10.0 * k, "violation", "", "") for k in range(violations)]
         events += [(100.0, 300.0, "lap", 9.5, 1)] + [(101.0 + k, 301.0, "safety", "", "") for k in range(interventions)]
-        run = make_run(root, f"{variant}_{safety}_s{seed}", config(seed=seed),
+        run = make_run(root, f"{variant}_{safety}{len(options)}_s{seed}", config(seed=seed),
                        [("1 battery", "c_track", "deploy", [(9.0, 0), (9.1, 0), (9.2, 0)], 20.0)],
                        batteries=[{**battery, "violations": violations, "interventions": interventions}], events=events)
         (run / ".hydra").mkdir()
         (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump([f"+variant={variant}", f"seed={seed}",
-                                                                        f"safety={safety}"]))
+                                                                        f"safety={safety}", *options]))
         summary = json.loads((run / "summary.json").read_text())
         summary["safety"] = {"train": safety, "deploy": safety}
         (run / "summary.json").write_text(json.dumps(summary))
@@ -289,6 +291,8 @@ def test_a_safety_sweep_compares_violations_per_battery_against_the_heading_filt
     assert model[5] == "5.0"  # the first clean lap at 300 s of driving
     assert model[6] == "1 battery: 9.10 (0, ok)"
     assert row(section, "RL-MAP, safety=model, mismatch")[1:5] == ["1", "5.0 [5–5]", "90.0 [90–90]", "—"]
+    executed = row(section, "RL-MAP, safety.action=executed, safety=model, rl_map")
+    assert executed[1:5] == ["1", "4.0 [4–4]", "200.0 [200–200]", "-50 %"]
     assert (tmp_path / "out" / "violations_c_track_turbo.png").stat().st_size > 10_000
 
 

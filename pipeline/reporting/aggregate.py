@@ -70,9 +70,15 @@ def without_safety(label: str) -> str:
     return ", ".join(p for p in label.split(", ") if not p.startswith("safety=")) or label
 
 
+def without_safety_options(label: str) -> str:
+    """An arm's label without its safety setting and the filter's options (``safety.penalty=5``): the arm whose
+    ``safety=heading`` runs a filter arm is compared against."""
+    return ", ".join(p for p in without_safety(label).split(", ") if not p.startswith("safety.")) or label
+
+
 def cell(run: Run, labels: dict[Path, str]) -> tuple:
-    """The arm without its safety setting, and the condition (track, tires) of a run."""
-    return without_safety(labels[run.path]), run.config.get("track", {}).get("name"), run.config.get("tires", {}).get("name")
+    """The arm without its safety setting and options, and the condition (track, tires) of a run."""
+    return without_safety_options(labels[run.path]), run.config.get("track", {}).get("name"), run.config.get("tires", {}).get("name")
 
 
 def battery_counts(run: Run) -> list[dict]:

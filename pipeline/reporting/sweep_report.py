@@ -201,7 +201,8 @@ def safety_section(runs: list[Run], labels: dict[Path, str], deps: list[Deployme
             counts = per_battery[a]
             v = [c["violations"] for c in counts]
             i = [c["interventions"] for c in counts]
-            ref = next((b for b in arms if aggregate.without_safety(b) == aggregate.without_safety(a) and "safety=heading" in b), None)
+            key = aggregate.without_safety_options
+            ref = next((b for b in arms if key(b) == key(a) and "safety=heading" in b), None)
             vs = "—"
             if ref is not None and ref != a and per_battery[ref]:
                 r_mean = sum(c["violations"] for c in per_battery[ref]) / len(per_battery[ref])
