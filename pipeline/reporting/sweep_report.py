@@ -196,6 +196,7 @@ def safety_section(runs: list[Run], labels: dict[Path, str], deps: list[Deployme
                  "| arm | seeds | violations / battery | interventions / battery | vs heading | first clean lap [min] | "
                  "deployments: t_μ [s] (n_bound, capped) |", "|---|---|---|---|---|---|---|"]
         panels: dict[str, dict[str, list[tuple[list[float], float]]]] = defaultdict(lambda: defaultdict(list))
+        copied: set[str] = set()
         for a in arms:
             mine = [r for r in here if labels[r.path] == a]
             counts = per_battery[a]
@@ -220,6 +221,14 @@ def safety_section(runs: list[Run], labels: dict[Path, str], deps: list[Deployme
             for r in mine:
                 panels[aggregate.without_safety(a)][setting[r.path]].append(
                     (aggregate.violation_times(r), r.summary.get("train", {}).get("minutes_driven", 0.0)))
+            if ref is not None and aggregate.without_safety(ref) != aggregate.without_safety(a):
+                copied.add(aggregate.without_safety(ref))  # a filter arm with options: its panel shows its heading runs
+                panels[aggregate.without_safety(a)]["heading"] += [
+                    (aggregate.violation_times(r), r.summary.get("train", {}).get("minutes_driven", 0.0))
+                    for r in here if labels[r.path] == ref]
+        for arm in copied:  # a heading arm shown beside each filter arm needs no panel of its own
+            if set(panels[arm]) == {"heading"}:
+                del panels[arm]
         png = plot_violations(out / f"violations_{_condition(track, tires)}.png", panels,
                               f"training violations over driving time, {track}, {tires} tires")
         text += lines + ["", f"![violations, {track}, {tires}]({png.name})", ""]
