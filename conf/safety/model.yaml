@@ -12,6 +12,6 @@ delay: 0.02         # s: the actuation delay the model assumes (the car's; the s
 # its reward, so the critic learns that proposing an unsafe command pays less than proposing the safe one.
 # executed: it stores the command the filter applied, and the policy never learns that its proposal was cut; it
 # then leans on the filter (C-track, 3 seeds: ~2,000 interventions a battery, not ~300, and +3.8 % lap time
-# against the heading filter instead of -1.0 %: docs/results_reading.md, `safety`).
+# against the heading filter instead of -1.0 %: docs/results_reading.md, `safety_learning_signal`).
 action: proposed    # the action a transition stores: proposed (the policy's) | executed (what the car did)
 penalty: 2.0        # subtracted from the reward of a non-terminal step the filter changed (a step's progress reward is ~8)
