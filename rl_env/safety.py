@@ -41,7 +41,7 @@ What it cannot catch: a violation after the horizon (a residual that leaves the 
 a corner, so that even the fallback leaves the track just after the horizon: in the safety sweep every violation
 left in training followed about a second of fallbacks, and those in ``benchmarks.safety`` are of this kind), a
 boundary cut between two ticks (up to v * 25 ms of path), a mismatch of model and car beyond the margin (10 % less
-grip and 20 ms more delay kept 38 % of the violations away, against 85 % on the nominal car); and the fallback
+grip and 20 ms more delay kept 70 % of the violations away, against 92 % on the nominal car); and the fallback
 itself is not checked. Where the car is within ``margin`` of a boundary no candidate is safe and the fallback
 drives; a base that itself passes that close (the shipped MAP does not on the built-in tracks; MAP with the default
 ``PursuitParams`` does at two places of the C-track) is braked there. It is a filter, not a guarantee.
