@@ -78,11 +78,13 @@ def print_result(summary: dict, cfg: DictConfig, run_dir: Path) -> None:
 
 
 def start_processes_as_a_plain_run() -> None:
-    """In a joblib worker of a multirun the default start method is loky's, which pickles a new
-    process with cloudpickle and cannot carry the shared counters' mmap; give the run's acting
-    and training processes the one they get in a plain ``python -m pipeline.train``: spawn, which
-    torchrl sets at import where no start method is set yet."""
-    if multiprocessing.get_start_method(allow_none=True) == "loky":
+    """Give the run's acting and training processes the start method they get in a plain ``python -m
+    pipeline.train``: spawn, which torchrl sets at import where no start method is set yet. In a joblib
+    worker of a multirun the default is loky's, which pickles a new process with cloudpickle and cannot
+    carry the shared counters' mmap; in a multirun of one job at a time (``n_jobs=1``, the default on a
+    2-core machine) the jobs run in the main process, where the default is fork, and the trainer's spawn
+    context cannot take locks made in it."""
+    if multiprocessing.get_start_method(allow_none=True) != "spawn":
         multiprocessing.set_start_method("spawn", force=True)
 
 

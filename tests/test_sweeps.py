@@ -58,6 +58,18 @@ def test_multirun_with_joblib_runs_every_job_and_reports_failures(tmp_path):
 
 
 @pytest.mark.slow
+def test_multirun_one_job_at_a_time_trains(tmp_path):
+    """``n_jobs=1`` (the default on a 2-core machine) runs the jobs in the main process, whose start method is
+    not the trainer's: the run must still start its processes and finish."""
+    sweep = tmp_path / "sweep"
+    out = train("-m", "seed=0", *TINY, f"hydra.sweep.dir={sweep}", "hydra.launcher.n_jobs=1")
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    (summary,) = sweep.glob("*/summary.json")
+    s = json.loads(summary.read_text())
+    assert s["status"] == "done" and s["train"]["env_steps"] > 0
+
+
+@pytest.mark.slow
 def test_transfer_trains_on_one_track_then_deploys_zero_shot_and_few_shot_on_the_other(tmp_path):
     out = train("transfer_track=y_track", "batteries=2", *TINY, f"hydra.run.dir={tmp_path}")
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
