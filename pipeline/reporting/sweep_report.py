@@ -196,13 +196,14 @@ def safety_section(runs: list[Run], labels: dict[Path, str], deps: list[Deployme
                  "| arm | seeds | violations / battery | interventions / battery | vs heading | first clean lap [min] | "
                  "deployments: t_μ [s] (n_bound, capped) |", "|---|---|---|---|---|---|---|"]
         panels: dict[str, dict[str, list[tuple[list[float], float]]]] = defaultdict(lambda: defaultdict(list))
+        curve = {r.path: (aggregate.violation_times(r), r.summary.get("train", {}).get("minutes_driven", 0.0)) for r in here}
         copied: set[str] = set()
+        key = aggregate.without_safety_options
         for a in arms:
             mine = [r for r in here if labels[r.path] == a]
             counts = per_battery[a]
             v = [c["violations"] for c in counts]
             i = [c["interventions"] for c in counts]
-            key = aggregate.without_safety_options
             ref = next((b for b in arms if key(b) == key(a) and "safety=heading" in b), None)
             vs = "—"
             if ref is not None and ref != a and per_battery[ref]:
@@ -219,13 +220,10 @@ def safety_section(runs: list[Run], labels: dict[Path, str], deps: list[Deployme
             lines.append(f"| {a} | {len(mine)} | {_spread(v)} | {_spread(i)} | {vs} | "
                          f"{fmt(sum(firsts) / len(firsts) if firsts else None, 1)} | {'; '.join(shown) or '—'} |")
             for r in mine:
-                panels[aggregate.without_safety(a)][setting[r.path]].append(
-                    (aggregate.violation_times(r), r.summary.get("train", {}).get("minutes_driven", 0.0)))
+                panels[aggregate.without_safety(a)][setting[r.path]].append(curve[r.path])
             if ref is not None and aggregate.without_safety(ref) != aggregate.without_safety(a):
                 copied.add(aggregate.without_safety(ref))  # a filter arm with options: its panel shows its heading runs
-                panels[aggregate.without_safety(a)]["heading"] += [
-                    (aggregate.violation_times(r), r.summary.get("train", {}).get("minutes_driven", 0.0))
-                    for r in here if labels[r.path] == ref]
+                panels[aggregate.without_safety(a)]["heading"] += [curve[r.path] for r in here if labels[r.path] == ref]
         for arm in copied:  # a heading arm shown beside each filter arm needs no panel of its own
             if set(panels[arm]) == {"heading"}:
                 del panels[arm]
