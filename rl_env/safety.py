@@ -10,7 +10,9 @@ most ``FALLBACK_SPEED``: it never speeds a slow car up). An action is safe iff t
 centre keeps at least ``margin`` to both boundaries at every predicted tick. The proposed residual (E2E: the
 command) is tried scaled by each of ``scales`` in order (1.0 = unchanged); the first safe one is applied. If
 none is, the fallback is: the ``backup`` residual or, in E2E mode, the fallback controller
-(``Decision.command``: its speed-capped command at this state). Compute is bounded: past ``budget_s`` (wall
+(``Decision.command``: its speed-capped command at this state), itself predicted: where that leaves the track it
+brakes to ``FALLBACK_MIN_SPEED`` instead (a car turned towards a wall at 4 m/s turns tighter at 1 m/s).
+Compute is bounded: past ``budget_s`` (wall
 time on a car; the thread's CPU time in a simulation, whose results must not depend on the machine's load) without
 a safe candidate the fallback is used (``timed_out``; checked before each candidate, whose rollout is one compiled
 call of at most ``horizon`` / ``dt`` ticks, ~0.1 ms); a numerical failure (non-finite state or prediction) falls
@@ -41,10 +43,11 @@ What it cannot catch: a violation after the horizon (a residual that leaves the 
 a corner, so that even the fallback leaves the track just after the horizon: in the safety sweep every violation
 left in training followed about a second of fallbacks, and those in ``benchmarks.safety`` are of this kind), a
 boundary cut between two ticks (up to v * 25 ms of path), a mismatch of model and car beyond the margin (10 % less
-grip and 20 ms more delay kept 70 % of the violations away, against 92 % on the nominal car); and the fallback
-itself is not checked. Where the car is within ``margin`` of a boundary no candidate is safe and the fallback
-drives; a base that itself passes that close (the shipped MAP does not on the built-in tracks; MAP with the default
-``PursuitParams`` does at two places of the C-track) is braked there. It is a filter, not a guarantee.
+grip and 20 ms more delay kept 70 % of the violations away, against 92 % on the nominal car); and the last
+resort is not checked (the residual fallback; E2E's braking to 1 m/s). Where the car is within ``margin`` of a
+boundary no candidate is safe and the fallback drives; a base that itself passes that close (the shipped MAP does
+not on the built-in tracks; MAP with the default ``PursuitParams`` does at two places of the C-track) is braked
+there. It is a filter, not a guarantee.
 
 In a run (``safety=model``, ``conf/safety/model.yaml``; :class:`SafetyConfig`) it acts on every RL step of
 ``rl_env.env.RacingEnv`` on top of the paper's heading filter; an intervention is a ``safety`` event in
@@ -191,11 +194,12 @@ class SafetyFilter:
         return ok == 1, s
 
     def predict(self, state: CarState, residual: tuple[float, float], last_command: tuple[float, float] | None = None,
-                age: float = 0.0) -> tuple[np.ndarray, bool]:
+                age: float = 0.0, fallback_cap: float | None = None) -> tuple[np.ndarray, bool]:
         """Rear-axle positions (n_ticks, 2) of the predicted ticks and whether all keep the margin (the
         prediction stops at the first one that does not). ``age``: how old the estimate is (a real car's
-        odometry: 5-20 ms); with ``last_command`` the car is first driven that long on it. Raises
-        FloatingPointError on a non-finite state or prediction."""
+        odometry: 5-20 ms); with ``last_command`` the car is first driven that long on it; ``fallback_cap``: the
+        E2E fallback's speed cap (default :func:`fallback_speed` of the car's speed). Raises FloatingPointError on
+        a non-finite state or prediction."""
         ctrl = self.base if self.base is not None else self.fallback
         x = np.array([state.x + self.cg_ahead * math.cos(state.yaw), state.y + self.cg_ahead * math.sin(state.yaw),
                       state.yaw, state.v_x, state.v_y, state.yaw_rate, 0.0])
@@ -210,7 +214,8 @@ class SafetyFilter:
         rear = np.empty((self.n_ticks, 2))
         status, count = _rollout(
             x, first, self.p, self.l_r, self.dt, self.delay, self.n_ticks, self.n_step, float(residual[0]),
-            float(residual[1]), self.base is not None, self.backup[0], self.backup[1], fallback_speed(state.v_x),
+            float(residual[1]), self.base is not None, self.backup[0], self.backup[1],
+            fallback_speed(state.v_x) if fallback_cap is None else fallback_cap,
             last_command is not None, *(last_command if last_command is not None else (0.0, 0.0)), *ctrl.kernel_args,
             -1.0 if ctrl._s is None else ctrl._s, ctrl._steer,
             c.coef, c.s_knots, c.points, c.spacing, c.length, self._left, self._right, rear)
@@ -239,9 +244,25 @@ class SafetyFilter:
         if self.base is None:
             command = (0.0, 0.0)  # a non-finite estimate: stop
             if state.is_finite():
-                steer, speed = copy.copy(self.fallback)(state)
-                command = (steer, min(speed, fallback_speed(state.v_x)))
+                command = self._e2e_fallback(state, last_command, age, deadline)
         return self._decide(proposed, command or self.backup, None, timed_out, command)
+
+    def _e2e_fallback(self, state: CarState, last_command: tuple[float, float] | None, age: float,
+                      deadline: float) -> tuple[float, float]:
+        """The E2E fallback's command: the fallback controller at its usual cap (:func:`fallback_speed`) if that
+        is predicted to keep the margin, else (or without the budget or a finite prediction to tell) braking to
+        ``FALLBACK_MIN_SPEED``: a car heading for a wall at 4 m/s turns tighter at 1 m/s (the deterministic E2E
+        policy of the safety sweep crawled off the C-track's tip behind the usual fallback)."""
+        steer, speed = copy.copy(self.fallback)(state)
+        cap = fallback_speed(state.v_x)
+        if cap > FALLBACK_MIN_SPEED:
+            try:
+                safe = self.clock() < deadline and self.predict(state, (steer, min(speed, cap)), last_command, age, cap)[1]
+            except (ValueError, FloatingPointError, ZeroDivisionError):
+                safe = False
+            if not safe:
+                cap = FALLBACK_MIN_SPEED
+        return steer, min(speed, cap)
 
     def _decide(self, proposed: tuple[float, float], applied: tuple[float, float], scale: float | None, timed_out: bool,
                 command: tuple[float, float] | None = None) -> Decision:

@@ -11,7 +11,7 @@ from scipy.spatial import cKDTree
 from controllers import make_controller
 from envs.car import CarState
 from envs.sim import SimCar, SimEffects, VehicleParams
-from rl_env.safety import FALLBACK_SPEED, SafetyFilter, clearance
+from rl_env.safety import FALLBACK_MIN_SPEED, FALLBACK_SPEED, SafetyFilter, clearance
 
 VEHICLE = VehicleParams()
 TICK = 0.025  # the base controller's period, as in the RL env
@@ -96,6 +96,36 @@ def test_the_fallback_is_used_when_nothing_is_safe(c_track, turbo, base, sf):
     assert d.command_scale is None and d.residual == (0.0, 0.0) and d.command is None
     d = sf.filter(car.state(), (0.0, 0.0))
     assert d.fallback and not d.intervened  # what was proposed is what the fallback does
+
+
+def fallback_stays_inside(track, car: SimCar, fallback, cap: float, seconds: float = 2.0) -> bool:
+    """Ground truth: whether the rear axle stays inside with the fallback controller driving at 40 Hz, capped."""
+    fallback.reset()
+    t0 = car.now()
+    for k in range(int(round(seconds / TICK))):
+        steer, speed = fallback(car.state())
+        car.send(steer, min(speed, cap))
+        car.advance_to(t0 + (k + 1) * TICK)
+        if not track.contains(*car.rear_axle(car.truth())):
+            return False
+    return True
+
+
+def test_the_e2e_fallback_brakes_hard_where_its_usual_speed_leaves_the_track(c_track, turbo):
+    # at s = 35 m, turned 0.7 rad off the raceline at 4 m/s: the fallback at its usual cap (3 m/s) leaves the
+    # track, braking to 1 m/s turns the car in time (ground truth in the simulator)
+    pp = make_controller({"name": "pp"}, c_track, VEHICLE, "turbo")
+    at = dict(s=35.0, dyaw=-0.7, speed=4.0)
+    assert not fallback_stays_inside(c_track, placed(c_track, turbo, **at), pp, FALLBACK_SPEED)
+    assert fallback_stays_inside(c_track, placed(c_track, turbo, **at), pp, FALLBACK_MIN_SPEED)
+    pp.reset()
+    d = SafetyFilter(c_track, VEHICLE, turbo, None, pp, budget_s=1.0).filter(placed(c_track, turbo, **at).state(), (0.0, 6.0))
+    assert d.fallback and not d.timed_out and d.residual == d.command and 0.0 < d.command[1] <= FALLBACK_MIN_SPEED
+    # turned 0.5 rad instead, the usual fallback keeps the margin: it drives at its usual cap
+    pp.reset()
+    d = SafetyFilter(c_track, VEHICLE, turbo, None, pp, budget_s=1.0).filter(
+        placed(c_track, turbo, **{**at, "dyaw": -0.5}).state(), (-0.4, 7.0))
+    assert d.fallback and d.command[1] == FALLBACK_SPEED
 
 
 def test_the_time_budget_falls_back_without_failing(c_track, turbo, base):
