@@ -12,11 +12,11 @@ command) is tried scaled by each of ``scales`` in order (1.0 = unchanged); the f
 none is, the fallback is: the ``backup`` residual or, in E2E mode, the fallback controller
 (``Decision.command``: its speed-capped command at this state), itself predicted: where that leaves the track it
 brakes to ``FALLBACK_MIN_SPEED`` instead (a car turned towards a wall at 4 m/s turns tighter at 1 m/s).
-Compute is bounded: past ``budget_s`` (wall
-time on a car; the thread's CPU time in a simulation, whose results must not depend on the machine's load) without
-a safe candidate the fallback is used (``timed_out``; checked before each candidate, whose rollout is one compiled
-call of at most ``horizon`` / ``dt`` ticks, ~0.1 ms); a numerical failure (non-finite state or prediction) falls
-back too (``errors``). A step never raises.
+Compute is bounded: past ``budget_s`` (wall time on a car; the thread's CPU time in a simulation, whose results
+must not depend on the machine's load) without a safe candidate the fallback is used (``timed_out``; checked before
+each candidate, whose rollout is one compiled call of at most ``horizon`` / ``dt`` ticks, ~0.1 ms; E2E's fallback
+then brakes to 1 m/s unpredicted); a numerical failure (non-finite state or prediction) falls back too
+(``errors``). A step never raises.
 
 The rollout is compiled (numba, :func:`_rollout`): the single-track model's RK4 step, the controllers' own pursuit
 law (``controllers.pure_pursuit.pursuit_command``, the function PP and MAP call at 40 Hz, started from their state
