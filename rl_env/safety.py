@@ -72,7 +72,7 @@ from controllers.pure_pursuit import WINDOW, PursuitBase, pursuit_command
 from envs.car import CarState
 from envs.sim.dynamics import DELTA, PSI, X, Y, integrate
 from envs.sim.vehicle import TireParams, VehicleParams, param_vector
-from envs.tracks.curve import project_near
+from envs.tracks.curve import curve_at, project_near
 from envs.tracks.track import Track
 
 FALLBACK_SPEED = 3.0  # m/s: the E2E fallback controller's speed cap (it brakes to this)
@@ -100,6 +100,7 @@ class SafetyConfig:
     delay: float  # s: the actuation delay the model assumes
     action: str  # executed | proposed: the action a transition stores
     penalty: float  # subtracted from the reward of a non-terminal step the filter changed
+    heading: bool = False  # a safe prediction also keeps the heading filter's limit (the agent is not stopped by it)
 
 
 @dataclass(frozen=True)
@@ -194,12 +195,14 @@ class SafetyFilter:
         return ok == 1, s
 
     def predict(self, state: CarState, residual: tuple[float, float], last_command: tuple[float, float] | None = None,
-                age: float = 0.0, fallback_cap: float | None = None) -> tuple[np.ndarray, bool]:
+                age: float = 0.0, fallback_cap: float | None = None, heading_limit: float = math.inf
+                ) -> tuple[np.ndarray, bool]:
         """Rear-axle positions (n_ticks, 2) of the predicted ticks and whether all keep the margin (the
         prediction stops at the first one that does not). ``age``: how old the estimate is (a real car's
         odometry: 5-20 ms); with ``last_command`` the car is first driven that long on it; ``fallback_cap``: the
-        E2E fallback's speed cap (default :func:`fallback_speed` of the car's speed). Raises FloatingPointError on
-        a non-finite state or prediction."""
+        E2E fallback's speed cap (default :func:`fallback_speed` of the car's speed); ``heading_limit``: a limit on
+        |heading - raceline heading| [rad] (the heading filter's) that a safe prediction keeps too. Raises
+        FloatingPointError on a non-finite state or prediction."""
         ctrl = self.base if self.base is not None else self.fallback
         x = np.array([state.x + self.cg_ahead * math.cos(state.yaw), state.y + self.cg_ahead * math.sin(state.yaw),
                       state.yaw, state.v_x, state.v_y, state.yaw_rate, 0.0])
@@ -218,13 +221,15 @@ class SafetyFilter:
             fallback_speed(state.v_x) if fallback_cap is None else fallback_cap,
             last_command is not None, *(last_command if last_command is not None else (0.0, 0.0)), *ctrl.kernel_args,
             -1.0 if ctrl._s is None else ctrl._s, ctrl._steer,
-            c.coef, c.s_knots, c.points, c.spacing, c.length, self._left, self._right, rear)
+            c.coef, c.s_knots, c.points, c.spacing, c.length, self._left, self._right, heading_limit, self.cg_ahead,
+            rear)
         if status < 0:
             raise FloatingPointError(f"non-finite state or prediction from {state}")
         return rear[:count], status == 1
 
     def filter(self, state: CarState, residual: tuple[float, float],
-               last_command: tuple[float, float] | None = None, age: float = 0.0) -> Decision:
+               last_command: tuple[float, float] | None = None, age: float = 0.0,
+               heading_limit: float = math.inf) -> Decision:
         """The residual (E2E: command) to apply for the next RL step; see the module docstring."""
         deadline = self.clock() + self.budget_s
         self.steps += 1
@@ -236,7 +241,7 @@ class SafetyFilter:
                     timed_out = True
                     break
                 r = (scale * proposed[0], scale * proposed[1])
-                if self.predict(state, r, last_command, age)[1]:
+                if self.predict(state, r, last_command, age, heading_limit=heading_limit)[1]:
                     return self._decide(proposed, r, scale, False)
         except (ValueError, FloatingPointError, ZeroDivisionError):  # non-finite state or prediction
             self.errors += 1
@@ -244,11 +249,11 @@ class SafetyFilter:
         if self.base is None:
             command = (0.0, 0.0)  # a non-finite estimate: stop
             if state.is_finite():
-                command = self._e2e_fallback(state, last_command, age, deadline)
+                command = self._e2e_fallback(state, last_command, age, deadline, heading_limit)
         return self._decide(proposed, command or self.backup, None, timed_out, command)
 
     def _e2e_fallback(self, state: CarState, last_command: tuple[float, float] | None, age: float,
-                      deadline: float) -> tuple[float, float]:
+                      deadline: float, heading_limit: float = math.inf) -> tuple[float, float]:
         """The E2E fallback's command: the fallback controller at its usual cap (:func:`fallback_speed`) if that
         is predicted to keep the margin, else (or without the budget or a finite prediction to tell) braking to
         ``FALLBACK_MIN_SPEED``: a car heading for a wall at 4 m/s turns tighter at 1 m/s (the deterministic E2E
@@ -257,7 +262,8 @@ class SafetyFilter:
         cap = fallback_speed(state.v_x)
         if cap > FALLBACK_MIN_SPEED:
             try:
-                safe = self.clock() < deadline and self.predict(state, (steer, min(speed, cap)), last_command, age, cap)[1]
+                safe = self.clock() < deadline and self.predict(state, (steer, min(speed, cap)), last_command, age, cap,
+                                                                heading_limit)[1]
             except (ValueError, FloatingPointError, ZeroDivisionError):
                 safe = False
             if not safe:
@@ -303,7 +309,7 @@ def _clip(v, lo, hi):
 @numba.njit(cache=True)
 def _rollout(x, first, p, l_r, dt, delay, n_ticks, n_step, res_steer, res_speed, residual_mode, backup_steer,
              backup_speed, fallback_cap, has_last, last_steer, last_speed, rl, cp, law, lut, s_ctrl, steer_ctrl,
-             coef, knots, points, spacing, length, left, right, rear):
+             coef, knots, points, spacing, length, left, right, heading_limit, cg_ahead, rear):
     """The prediction of ``SafetyFilter.predict`` (its docstring and the module's): ``x`` the model state at the start
     (changed in place), ``first`` the controller's input at the first tick (the estimate: x, y, yaw, v_x, v_y, r), the
     controller (base; E2E: the fallback) as ``PursuitBase.kernel_args`` with its state ``s_ctrl``, ``steer_ctrl``.
@@ -311,6 +317,7 @@ def _rollout(x, first, p, l_r, dt, delay, n_ticks, n_step, res_steer, res_speed,
     non-finite state or prediction; ticks filled)."""
     st = first
     s_hint = -1.0
+    s_pose = -1.0
     prev_steer, prev_speed = 0.0, 0.0
     for k in range(n_ticks):
         if k < n_step:
@@ -351,5 +358,11 @@ def _rollout(x, first, p, l_r, dt, delay, n_ticks, n_step, res_steer, res_speed,
         ok, s_hint = _inside(coef, knots, points, spacing, length, left, right, rear[k, 0], rear[k, 1], s_hint)
         if ok <= 0:
             return ok, k + 1
+        if heading_limit < math.inf:  # the heading filter's check, at the estimate's pose (cg_ahead behind the model's)
+            s_pose, _ = project_near(coef, knots, points, spacing, length, x[X] - cg_ahead * math.cos(x[PSI]),
+                                     x[Y] - cg_ahead * math.sin(x[PSI]), s_pose, WINDOW)
+            dpsi = (x[PSI] - curve_at(coef, knots, spacing, length, s_pose)[2] + math.pi) % (2.0 * math.pi) - math.pi
+            if abs(dpsi) > heading_limit:
+                return 0, k + 1
         st = x[:6]
     return 1, n_ticks

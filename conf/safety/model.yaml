@@ -15,3 +15,5 @@ delay: 0.02         # s: the actuation delay the model assumes (the car's; the s
 # against the heading filter instead of -1.0 %: docs/results_reading.md, `safety_learning_signal`).
 action: proposed    # the action a transition stores: proposed (the policy's) | executed (what the car did)
 penalty: 2.0        # subtracted from the reward of a non-terminal step the filter changed (a step's progress reward is ~8)
+heading: false      # true: a safe prediction also keeps the heading filter's limit psi_filter, so that the filter (not
+                    # the heading filter's stop and the recovery after it) turns the agent back
