@@ -53,7 +53,11 @@ In a run (``safety=model``, ``conf/safety/model.yaml``; :class:`SafetyConfig`) i
 ``rl_env.env.RacingEnv`` on top of the paper's heading filter; an intervention is a ``safety`` event in
 events.csv with the change, and the transition stores the proposed action with ``penalty`` off its reward
 (``action: proposed``, the default: the critic learns that a proposal the filter cuts pays less) or the executed one
-(``action: executed``: the policy never learns of the cut and leans on the filter, slower in deployment).
+(``action: executed``: the policy never learns of the cut and leans on the filter, slower in deployment). With
+``heading: true`` a safe prediction also keeps the heading filter's limit psi_filter (the heading error at the
+estimate's pose, against the raceline's heading), so that the filter turns the agent back before the heading filter
+stops it: such a stop hands the car to the recovery controller, whose drive back from a fast, turned car is where
+E2E's remaining crashes were (the C-track's tip, in the safety sweep).
 """
 from __future__ import annotations
 

@@ -128,6 +128,36 @@ def test_the_e2e_fallback_brakes_hard_where_its_usual_speed_leaves_the_track(c_t
     assert d.fallback and d.command[1] == FALLBACK_SPEED
 
 
+def max_heading_error(track, car: SimCar, base, residual: tuple[float, float], seconds: float = 1.5) -> float:
+    """Ground truth: the largest |heading - raceline heading| (the heading filter's measure) driving as the RL env does."""
+    base.reset()
+    t0, s, worst = car.now(), None, 0.0
+    for k in range(int(round(seconds / TICK))):
+        steer, speed = base(car.state())
+        if k < 4:
+            steer, speed = steer + residual[0], speed + residual[1]
+        car.send(min(max(steer, -VEHICLE.max_steer), VEHICLE.max_steer), min(max(speed, 0.0), VEHICLE.v_max))
+        car.advance_to(t0 + (k + 1) * TICK)
+        st = car.state()
+        s, _, dpsi = track.raceline.frenet(st.x, st.y, st.yaw, s)
+        worst = max(worst, abs(dpsi))
+    return worst
+
+
+def test_with_a_heading_limit_a_command_the_heading_filter_would_stop_is_scaled_down(c_track, turbo, base, sf):
+    # at s = 36 m, turned 0.3 rad right of the raceline at 3 m/s, steering 0.1 rad further: inside the track, but the
+    # heading error grows past the heading filter's pi/6 (ground truth); half of it stays under
+    at, proposed, limit = dict(s=36.0, dyaw=-0.3, speed=3.0), (0.1, 0.0), math.pi / 6
+    assert stays_inside(c_track, placed(c_track, turbo, **at), base, proposed)
+    assert max_heading_error(c_track, placed(c_track, turbo, **at), base, proposed) > limit
+    base.reset()
+    assert not sf.filter(placed(c_track, turbo, **at).state(), proposed).intervened  # no limit: the track alone
+    base.reset()
+    d = sf.filter(placed(c_track, turbo, **at).state(), proposed, heading_limit=limit)
+    assert d.intervened and d.command_scale is not None and d.command_scale < 1.0
+    assert max_heading_error(c_track, placed(c_track, turbo, **at), base, d.residual) < limit
+
+
 def test_the_time_budget_falls_back_without_failing(c_track, turbo, base):
     st = placed(c_track, turbo, 20.0).state()
     d = SafetyFilter(c_track, VEHICLE, turbo, base, base, budget_s=0.0).filter(st, (0.01, 0.1))

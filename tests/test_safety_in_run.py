@@ -68,6 +68,22 @@ def test_action_proposed_stores_the_policy_action_with_the_penalty(tmp_path):
         assert rp == pytest.approx(re - (1.5 if ip["safety"] and not terminal else 0.0), abs=1e-9)
 
 
+@pytest.mark.parametrize("heading", [False, True])
+def test_safety_heading_hands_the_heading_filters_limit_to_the_filter(heading):
+    env = make_rl_env(default_config(["safety=model", GENEROUS, f"safety.heading={str(heading).lower()}"]), seed=0)
+    env.reset(seed=0)
+    limits, filter_ = [], env.safety.filter
+
+    def spy(*args, heading_limit=math.inf, **kwargs):
+        limits.append(heading_limit)
+        return filter_(*args, heading_limit=heading_limit, **kwargs)
+
+    env.safety.filter = spy
+    for _ in range(3):
+        env.step(np.zeros(2, np.float32))
+    assert limits == [env.curricula.psi_filter if heading else math.inf] * 3
+
+
 @pytest.mark.parametrize("safety,stops", [("heading", True), ("none", False)])
 def test_safety_none_has_no_heading_filter(tmp_path, safety, stops):
     env = make_rl_env(default_config([f"safety={safety}"]), seed=0)
