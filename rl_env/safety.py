@@ -317,8 +317,9 @@ def _rollout(x, first, p, l_r, dt, delay, n_ticks, n_step, res_steer, res_speed,
     """The prediction of ``SafetyFilter.predict`` (its docstring and the module's): ``x`` the model state at the start
     (changed in place), ``first`` the controller's input at the first tick (the estimate: x, y, yaw, v_x, v_y, r), the
     controller (base; E2E: the fallback) as ``PursuitBase.kernel_args`` with its state ``s_ctrl``, ``steer_ctrl``.
-    Fills ``rear`` tick by tick; returns (1: all ticks keep the margin, 0: the last filled one does not, -1: a
-    non-finite state or prediction; ticks filled)."""
+    Fills ``rear`` tick by tick; returns (1: all ticks keep the margin (and |heading error| <= ``heading_limit`` at
+    the estimate's pose, ``cg_ahead`` behind the model's), 0: the last filled one does not, -1: a non-finite state or
+    prediction; ticks filled)."""
     st = first
     s_hint = -1.0
     s_pose = -1.0
