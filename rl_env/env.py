@@ -384,7 +384,8 @@ class RacingEnv(gym.Env):
         decision = None
         if enabled and self.safety is not None:
             st = self._tick.state  # the estimate, as old as the car's odometry: the filter drives it to now
-            limit = self.curricula.psi_filter if self.safety_cfg.heading and self.heading_filter else math.inf
+            keep = self.safety_cfg.heading if self.safety_cfg.heading is not None else self.cfg.mode == "e2e"
+            limit = self.curricula.psi_filter if keep and self.heading_filter else math.inf
             decision = self.safety.filter(st, self._residual, self._sent, age=self.car.now() - st.t, heading_limit=limit)
             if decision.intervened:
                 self._residual = decision.residual

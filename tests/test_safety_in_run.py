@@ -68,9 +68,11 @@ def test_action_proposed_stores_the_policy_action_with_the_penalty(tmp_path):
         assert rp == pytest.approx(re - (1.5 if ip["safety"] and not terminal else 0.0), abs=1e-9)
 
 
-@pytest.mark.parametrize("heading", [False, True])
-def test_safety_heading_hands_the_heading_filters_limit_to_the_filter(heading):
-    env = make_rl_env(default_config(["safety=model", GENEROUS, f"safety.heading={str(heading).lower()}"]), seed=0)
+@pytest.mark.parametrize("mode,heading,kept", [("residual", "null", False), ("e2e", "null", True),
+                                              ("residual", "true", True), ("e2e", "false", False)])
+def test_safety_heading_hands_the_heading_filters_limit_to_the_filter(mode, heading, kept):
+    e2e = ["mode=e2e", "controller=none"] if mode == "e2e" else []
+    env = make_rl_env(default_config(e2e + ["safety=model", GENEROUS, f"safety.heading={heading}"]), seed=0)
     env.reset(seed=0)
     limits, filter_ = [], env.safety.filter
 
@@ -81,7 +83,7 @@ def test_safety_heading_hands_the_heading_filters_limit_to_the_filter(heading):
     env.safety.filter = spy
     for _ in range(3):
         env.step(np.zeros(2, np.float32))
-    assert limits == [env.curricula.psi_filter if heading else math.inf] * 3
+    assert limits == [env.curricula.psi_filter if kept else math.inf] * 3
 
 
 @pytest.mark.parametrize("safety,stops", [("heading", True), ("none", False)])

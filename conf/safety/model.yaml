@@ -15,5 +15,9 @@ delay: 0.02         # s: the actuation delay the model assumes (the car's; the s
 # against the heading filter instead of -1.0 %: docs/results_reading.md, `safety_learning_signal`).
 action: proposed    # the action a transition stores: proposed (the policy's) | executed (what the car did)
 penalty: 2.0        # subtracted from the reward of a non-terminal step the filter changed (a step's progress reward is ~8)
-heading: false      # true: a safe prediction also keeps the heading filter's limit psi_filter, so that the filter (not
-                    # the heading filter's stop and the recovery after it) turns the agent back
+# heading: a safe prediction also keeps the heading filter's limit psi_filter, so that the filter, not the heading
+# filter's stop and the recovery after it, turns the agent back. null: in E2E mode only. E2E (C-track, 3 seeds): every
+# first-battery deployment clean with it, every one capped or with violations without it; the recoveries after the
+# stops were where E2E crashed. Residual mode: not measured in training; a 250 m RL-MAP policy deployed with it had
+# more stops, not fewer (docs/results_reading.md, `safety_e2e`).
+heading: null       # true | false | null (E2E only)
