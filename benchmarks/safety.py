@@ -6,6 +6,7 @@ same seeded residuals are also driven unfiltered, for the rear-axle violations i
     python -m benchmarks.safety [--steps 500] [--seed 0] [--json]
     python -m benchmarks.safety --steps 1500 --seeds 0 1 2 --horizon 0.8 --backup-speed 0   # a variant's violations
     python -m benchmarks.safety --steps 1200 --residual-scale 0 --budget-ms 100 [--margin 0.05]   # MAP alone
+    python -m benchmarks.safety --heading-limit 0.5236   # with the heading filter's limit kept (safety.heading)
 
 The filter is single-threaded (its rollouts are one compiled numba call each); the times are wall times per call.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 
 import numpy as np
@@ -28,7 +30,8 @@ TICK, TICKS_PER_STEP = 0.025, 4  # 40 Hz base, 10 Hz RL
 
 
 def drive(steps: int, seed: int, filtered: bool, horizon: float = 1.2, backup_speed: float = SPEED_RESIDUAL[0],
-          budget_s: float = 0.005, margin: float = 0.1, residual_scale: float = 1.0) -> dict:
+          budget_s: float = 0.005, margin: float = 0.1, residual_scale: float = 1.0,
+          heading_limit: float = math.inf) -> dict:
     """``steps`` RL steps of MAP + random residuals (times ``residual_scale``: 0 is MAP alone); a car that leaves
     the track is put back on the raceline."""
     tires, vehicle = load_tires("turbo"), VehicleParams()
@@ -44,7 +47,8 @@ def drive(steps: int, seed: int, filtered: bool, horizon: float = 1.2, backup_sp
         residual = (residual_scale * STEER_RESIDUAL * rng.uniform(-1.0, 1.0), residual_scale * rng.uniform(*SPEED_RESIDUAL))
         if sf is not None:
             t0 = time.perf_counter()
-            residual = sf.filter(car.state(), residual, last).residual  # as the RL env: with the command sent last
+            # as the RL env: with the command sent last
+            residual = sf.filter(car.state(), residual, last, heading_limit=heading_limit).residual
             costs.append(time.perf_counter() - t0)
         for _ in range(TICKS_PER_STEP):
             steer, speed = base(car.state())
@@ -79,6 +83,8 @@ def main() -> None:
     ap.add_argument("--margin", type=float, default=0.1, help="m the rear axle keeps to both boundaries")
     ap.add_argument("--residual-scale", type=float, default=1.0, help="times the random residuals (0: MAP alone)")
     ap.add_argument("--budget-ms", type=float, default=5.0, help="compute per step (wall time; more: load-independent)")
+    ap.add_argument("--heading-limit", type=float, default=math.inf,
+                    help="rad: the heading filter's limit a safe prediction keeps too (safety.heading; default none)")
     args = ap.parse_args()
     scale = args.residual_scale
     if args.seeds:
@@ -90,8 +96,10 @@ def main() -> None:
                                                        for s in args.seeds)}))
         return
     out = {"steps": args.steps, "seed": args.seed, "margin": args.margin, "residual_scale": scale,
+           "heading_limit": args.heading_limit,
            **drive(args.steps, args.seed, filtered=True, horizon=args.horizon, backup_speed=args.backup_speed,
-                   margin=args.margin, budget_s=args.budget_ms / 1000.0, residual_scale=scale),
+                   margin=args.margin, budget_s=args.budget_ms / 1000.0, residual_scale=scale,
+                   heading_limit=args.heading_limit),
            "violations_unfiltered": drive(args.steps, args.seed, filtered=False, residual_scale=scale)["violations"]}
     if args.json:
         print(json.dumps(out))
