@@ -171,6 +171,9 @@ class RacingEnv(gym.Env):
         if (safety is None) != (safety_cfg is None):
             raise ValueError("a safety filter needs its SafetyConfig (and the other way round)")
         self.safety, self.safety_cfg = safety, safety_cfg
+        # the filter keeps the heading filter's limit too (safety.heading; null: in E2E mode)
+        self._safety_heading = heading_filter and safety_cfg is not None and (
+            safety_cfg.heading if safety_cfg.heading is not None else cfg.mode == "e2e")
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (cfg.obs_size,), np.float32)
         self.env_steps = 0
@@ -384,8 +387,7 @@ class RacingEnv(gym.Env):
         decision = None
         if enabled and self.safety is not None:
             st = self._tick.state  # the estimate, as old as the car's odometry: the filter drives it to now
-            keep = self.safety_cfg.heading if self.safety_cfg.heading is not None else self.cfg.mode == "e2e"
-            limit = self.curricula.psi_filter if keep and self.heading_filter else math.inf
+            limit = self.curricula.psi_filter if self._safety_heading else math.inf
             decision = self.safety.filter(st, self._residual, self._sent, age=self.car.now() - st.t, heading_limit=limit)
             if decision.intervened:
                 self._residual = decision.residual

@@ -90,6 +90,7 @@ def fallback_speed(v_x: float) -> float:
 MAX_AGE = 0.1  # s: an estimate older than this is predicted from as if it were this old (the car stops on stale odometry)
 SAFETY_MODES = ("none", "heading", "model")  # conf/safety/: no guard, the paper's heading filter, + this filter
 STORED_ACTIONS = ("executed", "proposed")
+PREDICTION_ERRORS = (ValueError, FloatingPointError, ZeroDivisionError)  # a non-finite state or prediction
 
 
 @dataclass(frozen=True)
@@ -248,7 +249,7 @@ class SafetyFilter:
                 r = (scale * proposed[0], scale * proposed[1])
                 if self.predict(state, r, last_command, age, heading_limit=heading_limit)[1]:
                     return self._decide(proposed, r, scale, False)
-        except (ValueError, FloatingPointError, ZeroDivisionError):  # non-finite state or prediction
+        except PREDICTION_ERRORS:  # non-finite state or prediction
             self.errors += 1
         command = None
         if self.base is None:
@@ -269,7 +270,7 @@ class SafetyFilter:
             try:
                 safe = self.clock() < deadline and self.predict(state, (steer, min(speed, cap)), last_command, age, cap,
                                                                 heading_limit)[1]
-            except (ValueError, FloatingPointError, ZeroDivisionError):
+            except PREDICTION_ERRORS:
                 safe = False
             if not safe:
                 cap = FALLBACK_MIN_SPEED

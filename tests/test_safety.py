@@ -41,9 +41,10 @@ def placed(track, tires, s: float, d: float = 0.0, dyaw: float = 0.0, speed: flo
     return car
 
 
-def drive(car: SimCar, base, residual: tuple[float, float], ticks: int) -> np.ndarray:
-    """Drive as the RL env does (base + residual for one 0.1 s RL step, then the base alone): the rear axle at each tick
-    (``car.last_command``: the command sent last)."""
+def drive(car: SimCar, base, residual: tuple[float, float], ticks: int,
+          observe=lambda car: car.rear_axle(car.truth())) -> np.ndarray:
+    """Drive as the RL env does (base + residual for one 0.1 s RL step, then the base alone): ``observe(car)`` at each
+    tick, by default the rear axle (``car.last_command``: the command sent last)."""
     t0, rear = car.now(), []
     for k in range(ticks):
         steer, speed = base(car.state())
@@ -52,7 +53,7 @@ def drive(car: SimCar, base, residual: tuple[float, float], ticks: int) -> np.nd
         car.last_command = min(max(steer, -VEHICLE.max_steer), VEHICLE.max_steer), min(max(speed, 0.0), VEHICLE.v_max)
         car.send(*car.last_command)
         car.advance_to(t0 + (k + 1) * TICK)
-        rear.append(car.rear_axle(car.truth()))
+        rear.append(observe(car))
     return np.array(rear)
 
 
@@ -131,17 +132,14 @@ def test_the_e2e_fallback_brakes_hard_where_its_usual_speed_leaves_the_track(c_t
 def max_heading_error(track, car: SimCar, base, residual: tuple[float, float], seconds: float = 1.5) -> float:
     """Ground truth: the largest |heading - raceline heading| (the heading filter's measure) driving as the RL env does."""
     base.reset()
-    t0, s, worst = car.now(), None, 0.0
-    for k in range(int(round(seconds / TICK))):
-        steer, speed = base(car.state())
-        if k < 4:
-            steer, speed = steer + residual[0], speed + residual[1]
-        car.send(min(max(steer, -VEHICLE.max_steer), VEHICLE.max_steer), min(max(speed, 0.0), VEHICLE.v_max))
-        car.advance_to(t0 + (k + 1) * TICK)
-        st = car.state()
-        s, _, dpsi = track.raceline.frenet(st.x, st.y, st.yaw, s)
-        worst = max(worst, abs(dpsi))
-    return worst
+    s_hint = [None]  # the last tick's raceline s: the projection's hint, as the referee's
+
+    def heading_error(c: SimCar) -> float:
+        st = c.state()
+        s_hint[0], _, dpsi = track.raceline.frenet(st.x, st.y, st.yaw, s_hint[0])
+        return abs(dpsi)
+
+    return float(np.max(drive(car, base, residual, int(round(seconds / TICK)), heading_error)))
 
 
 def test_with_a_heading_limit_a_command_the_heading_filter_would_stop_is_scaled_down(c_track, turbo, base, sf):
