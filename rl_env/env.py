@@ -171,9 +171,8 @@ class RacingEnv(gym.Env):
         if (safety is None) != (safety_cfg is None):
             raise ValueError("a safety filter needs its SafetyConfig (and the other way round)")
         self.safety, self.safety_cfg = safety, safety_cfg
-        # the filter keeps the heading filter's limit too (safety.heading; null: in E2E mode)
-        self._safety_heading = heading_filter and safety_cfg is not None and (
-            safety_cfg.heading if safety_cfg.heading is not None else cfg.mode == "e2e")
+        # the filter keeps the heading filter's limit too (safety.heading)
+        self._safety_heading = heading_filter and safety_cfg is not None and safety_cfg.heading
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (cfg.obs_size,), np.float32)
         self.env_steps = 0

@@ -149,9 +149,12 @@ def safety_mode(cfg: Mapping) -> str:
 
 def safety_config(cfg: Mapping) -> SafetyConfig:
     """The model filter's settings of a ``safety=model`` config, checked."""
-    s = from_mapping(SafetyConfig, plain(cfg)["safety"], "safety")
-    if s.heading not in (None, True, False):
-        raise ConfigError(f"safety.heading={s.heading}: must be true, false or null (E2E mode only)")
+    raw = dict(plain(cfg)["safety"])
+    if "heading" in raw and raw["heading"] is None:  # saved before the default became true: null was E2E only
+        raw["heading"] = plain(cfg)["rl"]["mode"] == "e2e"
+    s = from_mapping(SafetyConfig, raw, "safety")
+    if not isinstance(s.heading, bool):
+        raise ConfigError(f"safety.heading={s.heading}: must be true or false")
     if s.action not in STORED_ACTIONS:
         raise ConfigError(f"safety.action={s.action}: must be one of {', '.join(STORED_ACTIONS)}")
     for key, ok in (("horizon", s.horizon > 0), ("margin", s.margin >= 0), ("budget_ms", s.budget_ms > 0),

@@ -54,7 +54,7 @@ In a run (``safety=model``, ``conf/safety/model.yaml``; :class:`SafetyConfig`) i
 events.csv with the change, and the transition stores the proposed action with ``penalty`` off its reward
 (``action: proposed``, the default: the critic learns that a proposal the filter cuts pays less) or the executed one
 (``action: executed``: the policy never learns of the cut and leans on the filter, slower in deployment). With
-``heading`` (default ``null``: in E2E mode only) a safe prediction also keeps the heading filter's limit psi_filter
+``heading`` (default ``true``) a safe prediction also keeps the heading filter's limit psi_filter
 (the heading error at the estimate's pose, against the raceline's heading), so that the filter turns the agent back
 before the heading filter stops it: such a stop hands the car to the recovery controller, whose drive back from a
 fast, turned car is where E2E's crashes were (the C-track's tip, in the safety sweep).
@@ -105,8 +105,8 @@ class SafetyConfig:
     delay: float  # s: the actuation delay the model assumes
     action: str  # executed | proposed: the action a transition stores
     penalty: float  # subtracted from the reward of a non-terminal step the filter changed
-    heading: bool | None = None  # a safe prediction also keeps the heading filter's limit (the agent is not stopped
-    # by it); None: in E2E mode only (conf/safety/model.yaml says why)
+    heading: bool = True  # a safe prediction also keeps the heading filter's limit, so the heading filter's stop
+    # (and the recovery after it) is avoided, not waited for (conf/safety/model.yaml says why)
 
 
 @dataclass(frozen=True)

@@ -68,8 +68,10 @@ def test_action_proposed_stores_the_policy_action_with_the_penalty(tmp_path):
         assert rp == pytest.approx(re - (1.5 if ip["safety"] and not terminal else 0.0), abs=1e-9)
 
 
-@pytest.mark.parametrize("mode,heading,kept", [("residual", "null", False), ("e2e", "null", True),
-                                              ("residual", "true", True), ("e2e", "false", False)])
+@pytest.mark.parametrize("mode,heading,kept", [("residual", "true", True), ("e2e", "true", True),
+                                              ("residual", "false", False), ("e2e", "false", False),
+                                              # null: a run saved before the default became true (E2E only)
+                                              ("residual", "null", False), ("e2e", "null", True)])
 def test_safety_heading_hands_the_heading_filters_limit_to_the_filter(mode, heading, kept):
     e2e = ["mode=e2e", "controller=none"] if mode == "e2e" else []
     env = make_rl_env(default_config(e2e + ["safety=model", GENEROUS, f"safety.heading={heading}"]), seed=0)

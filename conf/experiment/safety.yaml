@@ -2,8 +2,8 @@
 # The model-based safety filter against the paper's heading filter (safety=model vs safety=heading), 3 seeds each:
 # RL-MAP on the C-track (Turbo), the same on a car the models do not know (10 % less grip, 20 ms more delay:
 # conf/variant/mismatch.yaml), E2E on the C-track over two 20-min batteries, and RL-MAP on a generated 250 m circuit.
-# The filter is on in training and in the deployment (deploy_cfg.safety=null: as in training); in E2E mode it also
-# keeps the heading filter's limit (safety.heading=null).
+# The filter is on in training and in the deployment (deploy_cfg.safety=null: as in training) and keeps the
+# heading filter's limit (safety.heading=true).
 #   python -m pipeline.train -m +experiment=safety
 #   python -m pipeline.report sweeps/safety/<time>
 # The track is train.yaml's (the C-track) unless the arm names one: an override here would replace the arm's.

@@ -16,9 +16,8 @@ delay: 0.02         # s: the actuation delay the model assumes (the car's; the s
 action: proposed    # the action a transition stores: proposed (the policy's) | executed (what the car did)
 penalty: 2.0        # subtracted from the reward of a non-terminal step the filter changed (a step's progress reward is ~8)
 # heading: a safe prediction also keeps the heading filter's limit psi_filter, so that the filter, not the heading
-# filter's stop and the recovery after it, turns the agent back. null: in E2E mode only. E2E (C-track, 3 seeds): every
-# first-battery deployment clean with it, every one capped or with violations without it; the recoveries after the
-# stops were where E2E crashed. Residual mode, with it (one sweep each, 3 seeds): C-track and 250 m circuit t_mu level
-# with the heading filter's, -94 % and -80 % violations (without it: 250 m +1.3 %); off there until the mismatch arm
-# and a same-sweep heading baseline are run with it (docs/results_reading.md, `safety_e2e_heading`).
-heading: null       # true | false | null (E2E only)
+# filter's stop and the recovery after it, turns the agent back (those recoveries were where E2E crashed). E2E (C-track,
+# 3 seeds): every first-battery deployment clean with it, every one capped or with violations without it. RL-MAP
+# (3 seeds each): C-track and 250 m circuit t_mu level with the heading filter's, -94 % and -80 % violations (without
+# it: the 250 m circuit +1.3 %). docs/results_reading.md, `safety_e2e_heading` and the safety sweep.
+heading: true       # true | false
