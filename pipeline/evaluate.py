@@ -3,6 +3,7 @@
     python -m pipeline.evaluate controller=map track=c_track tires=turbo [reference=<run dir>]
     python -m pipeline.evaluate policy=<training run dir> track=y_track tires=tpu   # a trained policy, zero-shot
     python -m pipeline.evaluate policy=pretrained/map_turbo.pt track=y_track        # a pretrained one
+    python -m pipeline.evaluate policy=<run> deploy_safety=model safety.heading_margin=0.05   # under the model filter
 
 Violations do not end the run: the controller drives back to the raceline and goes on; a run
 that reaches ``max_laps`` flying laps without 20 clean ones ends with the verdict "capped".
@@ -21,9 +22,9 @@ from omegaconf import DictConfig, OmegaConf
 from envs.world import ConfigError
 from pipeline.learner.checkpoint import CHECKPOINT_NAME, previous, read_checkpoint
 from pipeline.reporting.tables import format_table
-from pipeline.runs.config import policy_name
+from pipeline.runs.config import deployment_safety, policy_name
 from pipeline.runs.errors import INPUT_ERRORS, input_error, remove_unused_run_dir
-from rl_env.factory import make_world
+from rl_env.factory import make_world, safety_mode
 
 # The protocol and the run stack (torch, TorchRL, matplotlib: ~10 s to import on a slow CPU) are imported once the
 # input has passed its checks, so that bad input is reported in a second or two.
@@ -58,12 +59,27 @@ def evaluate_policy(cfg: DictConfig, run_dir: Path) -> dict:
          "deploy_cfg": {**trained["deploy_cfg"], "clean_laps": cfg.clean_laps, "max_laps": cfg.max_laps,
                         "max_time": cfg.max_time,
                         **({"safety": cfg.deploy_safety} if cfg.deploy_safety is not None else {})}}
+    c = with_safety_settings(c, here["safety"])
     reference = LapProfile.load(Path(cfg.reference) / "best_lap.npz") if cfg.reference else None
     summary = deploy_trained(c, run, ckpt, reference, out=run_dir)
     summary.update({"controller": policy_name(c), "track": c["track"]["name"], "tires": c["tires"]["name"],
                     "seed": cfg.seed, "policy": str(ckpt)})
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def with_safety_settings(cfg: dict, settings: dict) -> dict:
+    """``cfg`` whose deployment's model filter has ``settings`` (``safety.<key>=`` of the command line) over its own;
+    a ``ConfigError`` where the deployment has no model filter to set."""
+    if not settings:
+        return cfg
+    deployed = deployment_safety(cfg)
+    if safety_mode(deployed) != "model":
+        keys = ", ".join(f"safety.{k}" for k in settings)
+        raise ConfigError(f"{keys}: this deployment has no model filter (safety={safety_mode(deployed)}); "
+                          "add deploy_safety=model")
+    return {**deployed, "safety": {**deployed["safety"], **settings},
+            "deploy_cfg": {**cfg["deploy_cfg"], "safety": None}}
 
 
 def evaluate_config(cfg: DictConfig, run_dir: Path) -> dict:

@@ -386,7 +386,7 @@ class RacingEnv(gym.Env):
         decision = None
         if enabled and self.safety is not None:
             st = self._tick.state  # the estimate, as old as the car's odometry: the filter drives it to now
-            limit = self.curricula.psi_filter if self._safety_heading else math.inf
+            limit = self.curricula.psi_filter - self.safety_cfg.heading_margin if self._safety_heading else math.inf
             decision = self.safety.filter(st, self._residual, self._sent, age=self.car.now() - st.t, heading_limit=limit)
             if decision.intervened:
                 self._residual = decision.residual

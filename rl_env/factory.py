@@ -158,7 +158,7 @@ def safety_config(cfg: Mapping) -> SafetyConfig:
     if s.action not in STORED_ACTIONS:
         raise ConfigError(f"safety.action={s.action}: must be one of {', '.join(STORED_ACTIONS)}")
     for key, ok in (("horizon", s.horizon > 0), ("margin", s.margin >= 0), ("budget_ms", s.budget_ms > 0),
-                    ("delay", s.delay >= 0), ("penalty", s.penalty >= 0)):
+                    ("delay", s.delay >= 0), ("penalty", s.penalty >= 0), ("heading_margin", s.heading_margin >= 0)):
         if not ok:
             raise ConfigError(f"safety.{key}={getattr(s, key)}: must be {'> 0' if key in ('horizon', 'budget_ms') else '>= 0'}")
     if not s.scales or any(not 0.0 <= v <= 1.0 for v in s.scales):

@@ -143,6 +143,7 @@ CONFIGS = [
     ("safety_scales_bad", ["safety=model", "safety.scales=[2.0]"], "safety.scales=[2.0]: must be a non-empty list"),
     ("safety_budget_zero", ["safety=model", "safety.budget_ms=0"], "safety.budget_ms=0"),
     ("safety_heading_bad", ["safety=model", "safety.heading=maybe"], "safety.heading=maybe: must be true or false"),
+    ("safety_heading_margin_negative", ["safety=model", "safety.heading_margin=-0.1"], "safety.heading_margin=-0.1: must be >= 0"),
     ("safety_key_unknown", ["safety=model", "+safety.foo=1"], "safety: unknown key(s) foo"),
     ("rl_rate_zero", ["rl.rl_rate_hz=0"], "rl.rl_rate_hz=0: must be > 0"),
     ("speed_residual_length", ["rl.speed_residual=[1.0]"], "rl.speed_residual=[1.0]: must be a list of 2 numbers"),

@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from envs.sim import dynamics as dyn
-from pipeline.runs.runner import deployment_safety, safety_modes
+from envs.world import ConfigError
+from pipeline.evaluate import with_safety_settings
+from pipeline.runs.config import deployment_safety, safety_modes
 from rl_env.env import EventLog
 from rl_env.factory import default_config, make_rl_env
 
@@ -72,9 +74,11 @@ def test_action_proposed_stores_the_policy_action_with_the_penalty(tmp_path):
                                               ("residual", "false", False), ("e2e", "false", False),
                                               # null: a run saved before the default became true (E2E only)
                                               ("residual", "null", False), ("e2e", "null", True)])
-def test_safety_heading_hands_the_heading_filters_limit_to_the_filter(mode, heading, kept):
+@pytest.mark.parametrize("margin", [0.0, 0.05])
+def test_safety_heading_hands_the_heading_filters_limit_to_the_filter(mode, heading, kept, margin):
     e2e = ["mode=e2e", "controller=none"] if mode == "e2e" else []
-    env = make_rl_env(default_config(e2e + ["safety=model", GENEROUS, f"safety.heading={heading}"]), seed=0)
+    env = make_rl_env(default_config(e2e + ["safety=model", GENEROUS, f"safety.heading={heading}",
+                                            f"safety.heading_margin={margin}"]), seed=0)
     env.reset(seed=0)
     limits, filter_ = [], env.safety.filter
 
@@ -85,7 +89,7 @@ def test_safety_heading_hands_the_heading_filters_limit_to_the_filter(mode, head
     env.safety.filter = spy
     for _ in range(3):
         env.step(np.zeros(2, np.float32))
-    assert limits == [env.curricula.psi_filter if kept else math.inf] * 3
+    assert limits == [env.curricula.psi_filter - margin if kept else math.inf] * 3
 
 
 @pytest.mark.parametrize("safety,stops", [("heading", True), ("none", False)])
@@ -114,6 +118,16 @@ def test_the_deployment_runs_with_deploy_cfg_safety():
     same = default_config(["safety=model"])
     assert deployment_safety(same) is same and safety_modes(same) == {"train": "model", "deploy": "model"}
     assert make_rl_env(deployment_safety(trained), seed=0).safety is None
+
+
+def test_evaluate_sets_the_deployments_filter_from_the_command_line():
+    trained = default_config(["deploy_cfg.safety=model"])  # trained with the heading filter, deployed with the model's
+    deployed = with_safety_settings(trained, {"heading_margin": 0.05})
+    assert make_rl_env(deployed, seed=0).safety_cfg.heading_margin == 0.05
+    assert deployment_safety(deployed) is deployed and safety_modes(deployed)["deploy"] == "model"
+    assert with_safety_settings(trained, {}) is trained
+    with pytest.raises(ConfigError, match=r"^safety.heading_margin: this deployment has no model filter \(safety=heading\)"):
+        with_safety_settings(default_config(), {"heading_margin": 0.05})
 
 
 def test_a_resumed_events_file_keeps_its_columns(tmp_path):

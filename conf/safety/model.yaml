@@ -21,3 +21,8 @@ penalty: 2.0        # subtracted from the reward of a non-terminal step the filt
 # (3 seeds each): C-track and 250 m circuit t_mu level with the heading filter's, -94 % and -80 % violations (without
 # it: the 250 m circuit +1.3 %). docs/results_reading.md, `safety_e2e_heading` and the safety sweep.
 heading: true       # true | false
+heading_margin: 0.0 # rad the predicted heading error keeps inside psi_filter: the prediction and the heading filter's
+# measurement (from the noisy estimate) differ by a few hundredths, so a prediction at the limit can still be stopped.
+# 0.05 made the pretrained
+# checkpoint's zero-shot C-track deployment (deploy_safety=model) clean: 55 stops in 60 laps to 0 (docs/generalist.md).
+# Training with it is not measured yet.

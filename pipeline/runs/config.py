@@ -4,7 +4,7 @@ baselines that tables use (a config group's built-in options and generated circu
 residual, the observation size) comes from ``rl_env.factory``."""
 from __future__ import annotations
 
-from rl_env.factory import group_config, is_e2e
+from rl_env.factory import group_config, is_e2e, safety_mode
 
 
 def on_track(cfg: dict, track: str) -> dict:
@@ -22,3 +22,16 @@ def baseline_config(cfg: dict) -> dict:
 def policy_name(cfg: dict) -> str:
     """The trained policy's name in tables: RL-<base> or E2E."""
     return "E2E" if is_e2e(cfg) else f"RL-{cfg['controller']['name'].upper()}"
+
+
+def deployment_safety(cfg: dict) -> dict:
+    """The config a deployment runs with: ``deploy_cfg.safety`` (null: the training's ``safety``)."""
+    name = cfg["deploy_cfg"].get("safety")
+    if name is None or name == safety_mode(cfg):
+        return cfg
+    return {**cfg, "safety": group_config("safety", name)}
+
+
+def safety_modes(cfg: dict) -> dict:
+    """What guarded the car, for summary.json and the tables: in training and in the deployment."""
+    return {"train": safety_mode(cfg), "deploy": safety_mode(deployment_safety(cfg))}

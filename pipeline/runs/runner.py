@@ -22,7 +22,7 @@ from pipeline.learner.config import LearnerConfig
 from pipeline.learner.orchestrator import run_async
 from pipeline.learner.single_process import run_sync
 from pipeline.runs import stages
-from pipeline.runs.config import baseline_config, on_track, policy_name
+from pipeline.runs.config import baseline_config, deployment_safety, on_track, policy_name, safety_modes
 from pipeline.runs.directory import FAILURE, SUMMARY, read_events, read_json, write_json
 from pipeline.runs.figures import LapProfile
 from pipeline.runs.progress import TrainingMonitor
@@ -179,19 +179,6 @@ def deploy_trained(cfg: dict, run_dir: Path, checkpoint: Path, reference: LapPro
     trace, metrics = deploy_policy(env, deterministic_policy(actor), d["clean_laps"], d["max_laps"], d["max_time"])
     return write_run(out or run_dir / "deploy", trace, metrics, env.track, policy_name(cfg), reference,
                      extra={"safety": safety_mode(deploy_cfg)})
-
-
-def deployment_safety(cfg: dict) -> dict:
-    """The config a deployment runs with: ``deploy_cfg.safety`` (null: the training's ``safety``)."""
-    name = cfg["deploy_cfg"].get("safety")
-    if name is None or name == safety_mode(cfg):
-        return cfg
-    return {**cfg, "safety": group_config("safety", name)}
-
-
-def safety_modes(cfg: dict) -> dict:
-    """What guarded the car, for summary.json and the tables: in training and in the deployment."""
-    return {"train": safety_mode(cfg), "deploy": safety_mode(deployment_safety(cfg))}
 
 
 def count_events(run_dir: Path) -> dict:
