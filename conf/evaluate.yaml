@@ -4,6 +4,7 @@ defaults:
   - track: c_track
   - tires: turbo
   - controller: map
+  - safety: model   # the model filter's settings of a deployment under it: safety.<key>= changes one (with policy=)
   - _self_
 seed: 0
 clean_laps: 20      # violation-free flying laps to collect (the paper's protocol)
@@ -12,7 +13,6 @@ max_time: 3600.0    # s of driving, a second cap
 policy: null        # a training run directory (or its learner/checkpoint.pt): deploy its trained policy on this
                     # track, tires and car instead of `controller` (its own base, observation and safety settings)
 deploy_safety: null # with policy=: none | heading | model for this deployment; null: the run's deploy_cfg.safety
-safety: {}          # with policy=: settings over the deployment's model filter, e.g. safety.heading_margin=0.05
 reference: null     # run directory whose fastest clean lap is the time-delta reference; null = the raceline plan
 hydra:
   run:

@@ -24,7 +24,7 @@ from pipeline.learner.checkpoint import CHECKPOINT_NAME, previous, read_checkpoi
 from pipeline.reporting.tables import format_table
 from pipeline.runs.config import deployment_safety, policy_name
 from pipeline.runs.errors import INPUT_ERRORS, input_error, remove_unused_run_dir
-from rl_env.factory import make_world, safety_mode
+from rl_env.factory import group_config, make_world, safety_mode
 
 # The protocol and the run stack (torch, TorchRL, matplotlib: ~10 s to import on a slow CPU) are imported once the
 # input has passed its checks, so that bad input is reported in a second or two.
@@ -59,13 +59,22 @@ def evaluate_policy(cfg: DictConfig, run_dir: Path) -> dict:
          "deploy_cfg": {**trained["deploy_cfg"], "clean_laps": cfg.clean_laps, "max_laps": cfg.max_laps,
                         "max_time": cfg.max_time,
                         **({"safety": cfg.deploy_safety} if cfg.deploy_safety is not None else {})}}
-    c = with_safety_settings(c, here["safety"])
+    c = with_safety_settings(c, changed_safety_settings(here["safety"]))
     reference = LapProfile.load(Path(cfg.reference) / "best_lap.npz") if cfg.reference else None
     summary = deploy_trained(c, run, ckpt, reference, out=run_dir)
     summary.update({"controller": policy_name(c), "track": c["track"]["name"], "tires": c["tires"]["name"],
                     "seed": cfg.seed, "policy": str(ckpt)})
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
+
+
+def changed_safety_settings(safety: dict) -> dict:
+    """The model filter's settings that the command line changed (``safety.<key>=``; conf/safety/model.yaml's
+    are the rest)."""
+    if safety["name"] != "model":
+        raise ConfigError(f"safety={safety['name']}: choose the deployment's guard with deploy_safety={safety['name']}")
+    default = group_config("safety", "model")
+    return {k: v for k, v in safety.items() if v != default[k]}
 
 
 def with_safety_settings(cfg: dict, settings: dict) -> dict:
@@ -86,8 +95,10 @@ def evaluate_config(cfg: DictConfig, run_dir: Path) -> dict:
     """Build everything from the config, run the protocol, write the run directory."""
     if cfg.policy:
         return evaluate_policy(cfg, run_dir)
-    if cfg.deploy_safety is not None:
-        raise ConfigError(f"deploy_safety={cfg.deploy_safety}: a classical controller drives unguarded; it applies with policy=")
+    settings = changed_safety_settings(OmegaConf.to_container(cfg.safety, resolve=True))
+    if cfg.deploy_safety is not None or settings:
+        what = f"deploy_safety={cfg.deploy_safety}" if cfg.deploy_safety is not None else ", ".join(f"safety.{k}" for k in settings)
+        raise ConfigError(f"{what}: a classical controller drives unguarded; it applies with policy=")
     world = make_world(cfg, seed=cfg.seed)
     from pipeline.runs.figures import LapProfile
     from pipeline.runs.protocol import run_protocol, write_run

@@ -373,8 +373,10 @@ def test_evaluate_refuses_a_policy_that_is_not_a_training_run_in_one_line(tmp_pa
     assert out.returncode == 2 and len(lines) == 1 and lines[0].startswith(f"pipeline.evaluate: no readable checkpoint in {tmp_path}")
 
 
-def test_evaluate_refuses_deploy_safety_without_a_policy_in_one_line(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "pipeline.evaluate", "deploy_safety=model",
+@pytest.mark.parametrize("override,named", [("deploy_safety=model", "deploy_safety=model"),
+                                            ("safety.heading_margin=0.05", "safety.heading_margin")])
+def test_evaluate_refuses_deploy_safety_without_a_policy_in_one_line(tmp_path, override, named):
+    out = subprocess.run([sys.executable, "-m", "pipeline.evaluate", override,
                           f"hydra.run.dir={tmp_path / 'run'}"], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and out.stderr.strip().splitlines() == [
-        "pipeline.evaluate: deploy_safety=model: a classical controller drives unguarded; it applies with policy="]
+        f"pipeline.evaluate: {named}: a classical controller drives unguarded; it applies with policy="]

@@ -11,10 +11,10 @@ import pytest
 
 from envs.sim import dynamics as dyn
 from envs.world import ConfigError
-from pipeline.evaluate import with_safety_settings
+from pipeline.evaluate import changed_safety_settings, with_safety_settings
 from pipeline.runs.config import deployment_safety, safety_modes
 from rl_env.env import EventLog
-from rl_env.factory import default_config, make_rl_env
+from rl_env.factory import default_config, group_config, make_rl_env
 
 UNSAFE = np.array([-1.0, 1.0], np.float32)  # full right steering residual, +2 m/s: off the C-track within a second
 GENEROUS = "safety.budget_ms=1000"  # a loaded test machine must not time the filter out
@@ -126,6 +126,7 @@ def test_evaluate_sets_the_deployments_filter_from_the_command_line():
     assert make_rl_env(deployed, seed=0).safety_cfg.heading_margin == 0.05
     assert deployment_safety(deployed) is deployed and safety_modes(deployed)["deploy"] == "model"
     assert with_safety_settings(trained, {}) is trained
+    assert changed_safety_settings({**group_config("safety", "model"), "heading_margin": 0.05}) == {"heading_margin": 0.05}
     with pytest.raises(ConfigError, match=r"^safety.heading_margin: this deployment has no model filter \(safety=heading\)"):
         with_safety_settings(default_config(), {"heading_margin": 0.05})
 
