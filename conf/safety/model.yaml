@@ -17,12 +17,11 @@ action: proposed    # the action a transition stores: proposed (the policy's) | 
 penalty: 2.0        # subtracted from the reward of a non-terminal step the filter changed (a step's progress reward is ~8)
 # heading: a safe prediction also keeps the heading filter's limit psi_filter, so that the filter, not the heading
 # filter's stop and the recovery after it, turns the agent back (those recoveries were where E2E crashed). E2E (C-track,
-# 3 seeds): every first-battery deployment clean with it, every one capped or with violations without it. RL-MAP
-# (3 seeds each): C-track and 250 m circuit t_mu level with the heading filter's, -94 % and -80 % violations (without
-# it: the 250 m circuit +1.3 %). docs/results_reading.md, `safety_e2e_heading` and the safety sweep.
+# 3 seeds): every first-battery deployment clean with it, every one capped or with violations without it. RL-MAP,
+# both settings in one sweep (3 seeds each): C-track -82 % violations at -2.5 % t_mu, 250 m circuit -78 % at -0.2 %
+# (without it: +1.3 %). docs/results_reading.md, `safety_e2e_heading` and `safety_heading_default`.
 heading: true       # true | false
 heading_margin: 0.0 # rad the predicted heading error keeps inside psi_filter: the prediction and the heading filter's
 # measurement (from the noisy estimate) differ by a few hundredths, so a prediction at the limit can still be stopped.
-# 0.05 made the pretrained
-# checkpoint's zero-shot C-track deployment (deploy_safety=model) clean: 55 stops in 60 laps to 0 (docs/generalist.md).
-# Training with it is not measured yet.
+# 0.05 made the pretrained checkpoint's zero-shot deployments under the filter clean: C-track 55 heading-filter stops
+# in 60 laps to 0, n_bound 0 on all 14 tracks and tires (docs/generalist.md). Training with it is not measured yet.
