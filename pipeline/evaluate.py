@@ -24,7 +24,7 @@ from pipeline.learner.checkpoint import CHECKPOINT_NAME, previous, read_checkpoi
 from pipeline.reporting.tables import format_table
 from pipeline.runs.config import deployment_safety, policy_name
 from pipeline.runs.errors import INPUT_ERRORS, input_error, remove_unused_run_dir
-from rl_env.factory import group_config, make_world, safety_mode
+from rl_env.factory import make_world, safety_config, safety_mode
 
 # The protocol and the run stack (torch, TorchRL, matplotlib: ~10 s to import on a slow CPU) are imported once the
 # input has passed its checks, so that bad input is reported in a second or two.
@@ -47,39 +47,43 @@ def policy_run(policy: str) -> tuple[Path, Path, dict]:
     return run, ckpt, OmegaConf.to_container(OmegaConf.load(run / "config.yaml"), resolve=True)
 
 
-def evaluate_policy(cfg: DictConfig, run_dir: Path) -> dict:
+def evaluate_policy(cfg: DictConfig, run_dir: Path, settings: dict) -> dict:
     """The trained policy of ``cfg.policy`` through the protocol on this config's track, tires and car: the
-    run's own base controller, observation and safety settings, its curricula frozen at their end-of-training values."""
+    run's own base controller, observation and safety settings (``settings`` over its model filter's), its curricula
+    frozen at their end-of-training values."""
     run, ckpt, trained = policy_run(cfg.policy)
-    from pipeline.runs.figures import LapProfile
-    from pipeline.runs.runner import deploy_trained
-
     here = OmegaConf.to_container(cfg, resolve=True)
     c = {**trained, "track": here["track"], "tires": here["tires"], "env": here["env"], "seed": here["seed"],
          "deploy_cfg": {**trained["deploy_cfg"], "clean_laps": cfg.clean_laps, "max_laps": cfg.max_laps,
                         "max_time": cfg.max_time,
                         **({"safety": cfg.deploy_safety} if cfg.deploy_safety is not None else {})}}
-    c = with_safety_settings(c, changed_safety_settings(here["safety"]))
+    c = with_safety_settings(c, settings)
+    if settings:
+        safety_config(c)  # bad settings fail here, before the run stack loads
+    from pipeline.runs.figures import LapProfile
+    from pipeline.runs.runner import deploy_trained
+
     reference = LapProfile.load(Path(cfg.reference) / "best_lap.npz") if cfg.reference else None
     summary = deploy_trained(c, run, ckpt, reference, out=run_dir)
     summary.update({"controller": policy_name(c), "track": c["track"]["name"], "tires": c["tires"]["name"],
-                    "seed": cfg.seed, "policy": str(ckpt)})
+                    "seed": cfg.seed, "policy": str(ckpt), **({"safety_settings": settings} if settings else {})})
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 
 
-def changed_safety_settings(safety: dict) -> dict:
-    """The model filter's settings that the command line changed (``safety.<key>=``; conf/safety/model.yaml's
-    are the rest)."""
-    if safety["name"] != "model":
-        raise ConfigError(f"safety={safety['name']}: choose the deployment's guard with deploy_safety={safety['name']}")
-    default = group_config("safety", "model")
-    return {k: v for k, v in safety.items() if v != default[k]}
+def typed_safety_settings(safety: dict, overrides: list[str]) -> dict:
+    """The model filter's settings typed on the command line (``safety.<key>=`` among Hydra's ``overrides``, also
+    with ``+``): those are set over the deployment's own, even where they equal conf/safety/model.yaml's."""
+    keys = [o.split("=", 1)[0].lstrip("+~") for o in overrides]
+    if "safety" in keys:
+        raise ConfigError(f"safety={safety['name']}: choose the deployment's guard with deploy_safety=, not safety=")
+    names = [k[len("safety."):] for k in keys if k.startswith("safety.")]
+    return {k: safety[k] for k in names if k in safety}  # a key deleted with ~ is not set
 
 
 def with_safety_settings(cfg: dict, settings: dict) -> dict:
-    """``cfg`` whose deployment's model filter has ``settings`` (``safety.<key>=`` of the command line) over its own;
-    a ``ConfigError`` where the deployment has no model filter to set."""
+    """The config to deploy ``cfg`` with: its deployment's model filter with ``settings`` over its own (the training's
+    ``safety`` is replaced; evaluate records only the deployment's); a ``ConfigError`` where it has no model filter."""
     if not settings:
         return cfg
     deployed = deployment_safety(cfg)
@@ -91,11 +95,11 @@ def with_safety_settings(cfg: dict, settings: dict) -> dict:
             "deploy_cfg": {**cfg["deploy_cfg"], "safety": None}}
 
 
-def evaluate_config(cfg: DictConfig, run_dir: Path) -> dict:
+def evaluate_config(cfg: DictConfig, run_dir: Path, overrides: list[str]) -> dict:
     """Build everything from the config, run the protocol, write the run directory."""
+    settings = typed_safety_settings(OmegaConf.to_container(cfg.safety, resolve=True), overrides)
     if cfg.policy:
-        return evaluate_policy(cfg, run_dir)
-    settings = changed_safety_settings(OmegaConf.to_container(cfg.safety, resolve=True))
+        return evaluate_policy(cfg, run_dir, settings)
     if cfg.deploy_safety is not None or settings:
         what = f"deploy_safety={cfg.deploy_safety}" if cfg.deploy_safety is not None else ", ".join(f"safety.{k}" for k in settings)
         raise ConfigError(f"{what}: a classical controller drives unguarded; it applies with policy=")
@@ -115,7 +119,7 @@ def evaluate_config(cfg: DictConfig, run_dir: Path) -> dict:
 def main(cfg: DictConfig) -> None:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
-        summary = evaluate_config(cfg, run_dir)
+        summary = evaluate_config(cfg, run_dir, list(HydraConfig.get().overrides.task))
     except INPUT_ERRORS as e:
         remove_unused_run_dir(run_dir)
         input_error(e, "pipeline.evaluate")

@@ -105,7 +105,7 @@ class SafetyConfig:
     delay: float  # s: the actuation delay the model assumes
     action: str  # executed | proposed: the action a transition stores
     penalty: float  # subtracted from the reward of a non-terminal step the filter changed
-    heading: bool = True  # a safe prediction also keeps the heading filter's limit, so the heading filter's stop
+    heading: bool  # a safe prediction also keeps the heading filter's limit, so the heading filter's stop
     # (and the recovery after it) is avoided, not waited for (conf/safety/model.yaml says why)
     heading_margin: float = 0.0  # rad the predicted heading error keeps inside that limit
 

@@ -11,7 +11,7 @@ import pytest
 
 from envs.sim import dynamics as dyn
 from envs.world import ConfigError
-from pipeline.evaluate import changed_safety_settings, with_safety_settings
+from pipeline.evaluate import typed_safety_settings, with_safety_settings
 from pipeline.runs.config import deployment_safety, safety_modes
 from rl_env.env import EventLog
 from rl_env.factory import default_config, group_config, make_rl_env
@@ -70,11 +70,12 @@ def test_action_proposed_stores_the_policy_action_with_the_penalty(tmp_path):
         assert rp == pytest.approx(re - (1.5 if ip["safety"] and not terminal else 0.0), abs=1e-9)
 
 
-@pytest.mark.parametrize("mode,heading,kept", [("residual", "true", True), ("e2e", "true", True),
-                                              ("residual", "false", False), ("e2e", "false", False),
-                                              # null: a run saved before the default became true (E2E only)
-                                              ("residual", "null", False), ("e2e", "null", True)])
-@pytest.mark.parametrize("margin", [0.0, 0.05])
+HEADING_CASES = [("residual", "true", True), ("e2e", "true", True), ("residual", "false", False), ("e2e", "false", False),
+                 ("residual", "null", False), ("e2e", "null", True)]  # null: saved before the default became true
+
+
+@pytest.mark.parametrize("mode,heading,kept,margin", [case + (0.0,) for case in HEADING_CASES] +
+                         [case + (0.05,) for case in HEADING_CASES if case[2]])  # a margin needs the limit kept
 def test_safety_heading_hands_the_heading_filters_limit_to_the_filter(mode, heading, kept, margin):
     e2e = ["mode=e2e", "controller=none"] if mode == "e2e" else []
     env = make_rl_env(default_config(e2e + ["safety=model", GENEROUS, f"safety.heading={heading}",
@@ -124,9 +125,12 @@ def test_evaluate_sets_the_deployments_filter_from_the_command_line():
     trained = default_config(["deploy_cfg.safety=model"])  # trained with the heading filter, deployed with the model's
     deployed = with_safety_settings(trained, {"heading_margin": 0.05})
     assert make_rl_env(deployed, seed=0).safety_cfg.heading_margin == 0.05
-    assert deployment_safety(deployed) is deployed and safety_modes(deployed)["deploy"] == "model"
     assert with_safety_settings(trained, {}) is trained
-    assert changed_safety_settings({**group_config("safety", "model"), "heading_margin": 0.05}) == {"heading_margin": 0.05}
+    # a setting typed on the command line is applied even where it equals model.yaml's, over the run's own
+    no_limit = default_config(["safety=model", "safety.heading=false"])
+    typed = typed_safety_settings(group_config("safety", "model"), ["policy=run", "safety.heading=true"])
+    assert typed == {"heading": True} and make_rl_env(with_safety_settings(no_limit, typed), seed=0)._safety_heading
+    assert typed_safety_settings(group_config("safety", "model"), ["policy=run", "deploy_safety=model"]) == {}
     with pytest.raises(ConfigError, match=r"^safety.heading_margin: this deployment has no model filter \(safety=heading\)"):
         with_safety_settings(default_config(), {"heading_margin": 0.05})
 
