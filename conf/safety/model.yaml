@@ -24,4 +24,5 @@ heading: true       # true | false
 heading_margin: 0.0 # rad the predicted heading error keeps inside psi_filter: the prediction and the heading filter's
 # measurement (from the noisy estimate) differ by a few hundredths, so a prediction at the limit can still be stopped.
 # 0.05 made the pretrained checkpoint's zero-shot deployments under the filter clean: C-track 55 heading-filter stops
-# in 60 laps to 0, n_bound 0 on all 14 tracks and tires (docs/generalist.md). Training with it is not measured yet.
+# in 60 laps to 0, n_bound 0 on all 14 tracks and tires (docs/generalist.md). In training it gains nothing (C-track,
+# 3 seeds: 5.0 violations a battery against 4.0, t_mu 8.82 s against 8.70 s: `safety_heading_margin`), hence 0.
