@@ -149,16 +149,17 @@ def safety_mode(cfg: Mapping) -> str:
 
 def safety_config(cfg: Mapping) -> SafetyConfig:
     """The model filter's settings of a ``safety=model`` config, checked."""
-    raw = dict(plain(cfg)["safety"])
+    c = plain(cfg)
+    raw = dict(c["safety"])
     raw.setdefault("heading", False)  # a run saved before the key existed trained without the limit
     if raw["heading"] is None:  # saved while the default was null: E2E only
-        raw["heading"] = plain(cfg)["rl"]["mode"] == "e2e"
+        raw["heading"] = c["rl"]["mode"] == "e2e"
     s = from_mapping(SafetyConfig, raw, "safety")
     if not isinstance(s.heading, bool):
         raise ConfigError(f"safety.heading={s.heading}: must be true or false")
     if s.heading_margin > 0 and not s.heading:
         raise ConfigError(f"safety.heading_margin={s.heading_margin}: it applies with safety.heading=true")
-    psi_min = plain(cfg)["rl"]["psi_filter"][0]
+    psi_min = c["rl"]["psi_filter"][0]
     if s.heading_margin >= psi_min:
         raise ConfigError(f"safety.heading_margin={s.heading_margin}: must be below the heading filter's narrowest "
                           f"limit, rl.psi_filter[0]={psi_min:.4f}")
