@@ -24,7 +24,7 @@ from pipeline.learner.checkpoint import CHECKPOINT_NAME, previous, read_checkpoi
 from pipeline.reporting.tables import format_table
 from pipeline.runs.config import deployment_safety, policy_name
 from pipeline.runs.errors import INPUT_ERRORS, input_error, remove_unused_run_dir
-from rl_env.factory import make_world, safety_config, safety_mode
+from rl_env.factory import group_config, make_world, safety_config, safety_mode
 
 # The protocol and the run stack (torch, TorchRL, matplotlib: ~10 s to import on a slow CPU) are imported once the
 # input has passed its checks, so that bad input is reported in a second or two.
@@ -71,14 +71,16 @@ def evaluate_policy(cfg: DictConfig, run_dir: Path, settings: dict) -> dict:
     return summary
 
 
-def typed_safety_settings(safety: dict, overrides: list[str]) -> dict:
-    """The model filter's settings typed on the command line (``safety.<key>=`` among Hydra's ``overrides``, also
-    with ``+``): those are set over the deployment's own, even where they equal conf/safety/model.yaml's."""
+def safety_settings(safety: dict, overrides: list[str]) -> dict:
+    """The model filter's settings this deployment sets over its own: those typed on the command line
+    (``safety.<key>=`` among Hydra's ``overrides``, also with ``+``), even where they equal conf/safety/model.yaml's,
+    and those a config file (an experiment's arm, conf/zero_shot/) sets away from model.yaml's."""
     keys = [o.split("=", 1)[0].lstrip("+~") for o in overrides]
     if "safety" in keys:
         raise ConfigError(f"safety={safety['name']}: choose the deployment's guard with deploy_safety=, not safety=")
-    names = [k[len("safety."):] for k in keys if k.startswith("safety.")]
-    return {k: safety[k] for k in names if k in safety}  # a key deleted with ~ is not set
+    typed = {k[len("safety."):] for k in keys if k.startswith("safety.")}
+    defaults = group_config("safety", "model")
+    return {k: v for k, v in safety.items() if k in typed or (k != "name" and v != defaults.get(k))}
 
 
 def with_safety_settings(cfg: dict, settings: dict) -> dict:
@@ -97,7 +99,7 @@ def with_safety_settings(cfg: dict, settings: dict) -> dict:
 
 def evaluate_config(cfg: DictConfig, run_dir: Path, overrides: list[str]) -> dict:
     """Build everything from the config, run the protocol, write the run directory."""
-    settings = typed_safety_settings(OmegaConf.to_container(cfg.safety, resolve=True), overrides)
+    settings = safety_settings(OmegaConf.to_container(cfg.safety, resolve=True), overrides)
     if cfg.policy:
         return evaluate_policy(cfg, run_dir, settings)
     if cfg.deploy_safety is not None or settings:

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
-import os
 from pathlib import Path
 
 import hydra
@@ -46,15 +45,6 @@ from pipeline.runs.validate import validate_train_config
 # has passed its checks, so that bad input is reported in a second or two, not after the imports.
 
 log = logging.getLogger("pipeline.train")
-
-
-def parallel_runs(processes_per_run: int) -> int:
-    """How many runs fit the CPUs this process may use, each keeping ``processes_per_run`` busy
-    (the ``${parallel_runs:2}`` of ``conf/hydra/launcher/local.yaml``)."""
-    return max(1, len(os.sched_getaffinity(0)) // int(processes_per_run))
-
-
-OmegaConf.register_new_resolver("parallel_runs", parallel_runs, replace=True)
 
 
 def print_result(summary: dict, cfg: DictConfig, run_dir: Path) -> None:

@@ -328,3 +328,45 @@ def test_a_utd_sweep_reports_deployment_lap_time_over_driving_time(tmp_path):
     assert fast[1:3] == ["1", "2.0 [2.0–2.0] (1)"] and fast[3] == "9.80 [9.80–9.80]"
     assert slow[6:9] == ["1.0 [1–1]", "38400", "10.0"] and fast[7:9] == ["153600", "40.0"]
     assert (tmp_path / "out" / "learning_c_track_turbo.png").stat().st_size > 10_000
+
+
+def make_evaluation(root: Path, name: str, laps: list[tuple[float, int]], track="c_track", tires="turbo",
+                    policy: str | None = None, safety: str | None = None, settings: dict | None = None) -> Path:
+    """A pipeline.evaluate run directory: Hydra's record of the job, laps.csv and summary.json."""
+    run = root / name
+    extra = {"controller": "RL-MAP" if policy else "map", "track": track, "tires": tires, "seed": 0,
+             **({"policy": policy, "safety": safety} if policy else {}),
+             **({"safety_settings": settings} if settings else {})}
+    write_laps(run, laps, extra)
+    (run / ".hydra").mkdir()
+    (run / ".hydra" / "config.yaml").write_text(yaml.safe_dump({"clean_laps": CLEAN, "max_laps": 5, "policy": policy}))
+    return run
+
+
+def test_an_evaluate_sweep_compares_each_policy_with_its_base_on_each_track(tmp_path):
+    """Zero-shot deployments (pipeline.evaluate runs): per track and tires the base's t_μ and each policy's with its
+    change against it; per policy the clean deployments and those at or below the base, a capped one counted as not."""
+    root = tmp_path / "sweep"
+    ckpt = "/x/pretrained/map_turbo.pt"
+    make_evaluation(root, "c_map", [(10.0, 0)] * 3)
+    make_evaluation(root, "c_rl", [(9.0, 0), (9.5, 1), (9.0, 0), (9.0, 0)], policy=ckpt, safety="model",
+                    settings={"heading_margin": 0.05})
+    make_evaluation(root, "y_map", [(8.0, 0)] * 3, track="y_track")
+    make_evaluation(root, "y_rl", [(7.0, 1)] * 5, track="y_track", policy=ckpt, safety="model",
+                    settings={"heading_margin": 0.05})  # 5 laps, all with violations: capped
+    (root / "died" / ".hydra").mkdir(parents=True)
+    (root / "died" / ".hydra" / "config.yaml").write_text(yaml.safe_dump({"clean_laps": CLEAN}))
+    (root / "multirun.yaml").write_text(yaml.safe_dump({"hydra": {"job": {"name": "evaluate"}, "overrides": {
+        "task": ["+experiment=generalist_zero_shot"]}}}))
+    md = report(root, tmp_path / "report")
+    assert "Sweep: `python -m pipeline.evaluate -m +experiment=generalist_zero_shot`" in md
+    arm = "RL-MAP map_turbo.pt, safety=model heading_margin=0.05"
+    assert row(md, "track")[2:] == ["MAP t_μ [s]", arm, "vs base"]
+    assert row(md, "c_track") == ["c_track", "turbo", "10.00 (n_bound 0)", "9.00 (n_bound 1)", "-10.0 %"]
+    assert row(md, "y_track") == ["y_track", "turbo", "8.00 (n_bound 0)", "capped: 0 clean laps in 5, n_bound 5", "—"]
+    assert (f"**{arm}**: clean (complete, n_bound 0) on 0 of 2; t_μ at or below the base on 1 of 2 (1 without a "
+            "comparison: the policy or the base capped, or no base run); mean change against the base over the 1 "
+            "compared: -10.0 %.") in md
+    assert "1 of 5 runs have no summary (running, or died): died." in md
+    assert (tmp_path / "report" / "vs_base.png").stat().st_size > 0
+    assert "## Runs" not in md  # no training runs: no training sections

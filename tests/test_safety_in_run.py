@@ -11,7 +11,7 @@ import pytest
 
 from envs.sim import dynamics as dyn
 from envs.world import ConfigError
-from pipeline.evaluate import typed_safety_settings, with_safety_settings
+from pipeline.evaluate import safety_settings, with_safety_settings
 from pipeline.runs.config import deployment_safety, safety_modes
 from rl_env.env import EventLog
 from rl_env.factory import default_config, group_config, make_rl_env
@@ -128,9 +128,12 @@ def test_evaluate_sets_the_deployments_filter_from_the_command_line():
     assert with_safety_settings(trained, {}) is trained
     # a setting typed on the command line is applied even where it equals model.yaml's, over the run's own
     no_limit = default_config(["safety=model", "safety.heading=false"])
-    typed = typed_safety_settings(group_config("safety", "model"), ["policy=run", "safety.heading=true"])
+    typed = safety_settings(group_config("safety", "model"), ["policy=run", "safety.heading=true"])
     assert typed == {"heading": True} and make_rl_env(with_safety_settings(no_limit, typed), seed=0)._safety_heading
-    assert typed_safety_settings(group_config("safety", "model"), ["policy=run", "deploy_safety=model"]) == {}
+    assert safety_settings(group_config("safety", "model"), ["policy=run", "deploy_safety=model"]) == {}
+    # and one an experiment's config file sets away from model.yaml's (conf/zero_shot/pretrained_filter.yaml)
+    arm = {**group_config("safety", "model"), "heading_margin": 0.05}
+    assert safety_settings(arm, ["+zero_shot=pretrained_filter"]) == {"heading_margin": 0.05}
     with pytest.raises(ConfigError, match=r"^safety.heading_margin: this deployment has no model filter \(safety=heading\)"):
         with_safety_settings(default_config(), {"heading_margin": 0.05})
 

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.utils import instantiate
@@ -196,3 +197,42 @@ def test_slurm_launcher_config_is_accepted_by_submitit(composed, tmp_path, monke
     script = submitted["executor"]._executor._make_submission_file_text("python -m submitit.core._submit x", "uid")
     for line in ("#SBATCH --cpus-per-task=3", "#SBATCH --time=180", "#SBATCH --mem=8GB", "#SBATCH --nodes=1"):
         assert line in script, script
+
+
+@pytest.mark.slow
+def test_the_zero_shot_experiment_deploys_the_checkpoint_and_its_base_and_reports_them(tmp_path):
+    """``pipeline.evaluate -m +experiment=generalist_zero_shot`` (cut to one held-out circuit, one tire set and a
+    short protocol): the base, the checkpoint as trained and the checkpoint under the model filter with its heading
+    margin, each one run; the report compares the two policy arms with the base."""
+    sweep = tmp_path / "sweep"
+    out = subprocess.run([sys.executable, "-m", "pipeline.evaluate", "-m", "+experiment=generalist_zero_shot",
+                          "+heldout=gen_s4_60m", "tires=turbo", "clean_laps=1", "max_laps=2", f"hydra.sweep.dir={sweep}"],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    arms = {p.parent.name: json.loads(p.read_text()) for p in sweep.glob("*/summary.json")}
+    assert sorted(arms) == [f"gen_s4_60m_turbo_{a}" for a in ("map", "pretrained", "pretrained_filter")]
+    base, plain, filtered = (arms[f"gen_s4_60m_turbo_{a}"] for a in ("map", "pretrained", "pretrained_filter"))
+    assert base["controller"] == "map" and "policy" not in base and base["track"] == "gen_s4_60m"
+    assert plain["policy"].endswith("pretrained/map_turbo.pt") and plain["safety"] == "heading"
+    assert "safety_settings" not in plain
+    assert filtered["safety"] == "model" and filtered["safety_settings"] == {"heading_margin": 0.05}
+    md = report(sweep, tmp_path / "report")
+    assert "Sweep: `python -m pipeline.evaluate -m +experiment=generalist_zero_shot" in md
+    assert "| gen_s4_60m | turbo |" in md
+    assert "**RL-MAP map_turbo.pt, safety=model heading_margin=0.05**" in md
+    assert "**RL-MAP map_turbo.pt, safety=heading**" in md
+
+
+def test_the_zero_shot_tracks_are_not_in_the_pretraining_pool():
+    """conf/heldout/ (the tracks +experiment=generalist_zero_shot deploys on) holds none of the tracks pretraining
+    drives on by default: neither its generated circuits' seeds nor its built-in tracks."""
+    pool = yaml.safe_load((CONF_DIR / "pretrain.yaml").read_text())["pretrain"]["tracks"]
+    seeds = range(pool["seed"], pool["seed"] + pool["generated"])
+    held = [yaml.safe_load(f.read_text()) for f in sorted((CONF_DIR / "heldout").glob("*.yaml"))]
+    assert len(held) == 7
+    for h in held:
+        (track,) = [d["override /track"] for d in h["defaults"]]
+        if track == "generated":
+            assert h["track"]["seed"] not in seeds
+        else:
+            assert track not in pool["builtin"]

@@ -1,7 +1,8 @@
 """The sweep report's figures (PNG), after the paper's: lap time against driving time per arm and
 seed with the baselines' best laps (Fig. 3, 11), the mean over seeds with the min-max band
 (Fig. 6), stacked lap-time histograms of deployments, one shade per seed (Fig. 5, 10), cumulative
-training violations (safety) and deployment t_μ against the minutes of driving the policy had had."""
+training violations (safety), deployment t_μ against the minutes of driving the policy had had, and
+zero-shot deployments against their base controller per track."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -150,3 +151,23 @@ def plot_learning(path: Path, arms: dict[str, dict[int, Curve]], base_t: float |
     if base_t is not None:
         ax.axhline(base_t, color="grey", ls="--", lw=1.2, label=f"{base} t_μ {base_t:.2f} s")
     return _finish(fig, ax, path, "driving time of the deployed policy [min]", "deployment t_μ [s]", title, fontsize=8)
+
+
+def plot_vs_base(path: Path, changes: dict[str, dict[tuple[str, str], float | None]], conditions: list[tuple[str, str]],
+                 title: str) -> Path:
+    """Per track and tires (one row each), a bar per policy: its t_μ against its base's in per cent (left of zero:
+    faster); an x where the policy or the base was capped."""
+    policies = sorted(changes)
+    colors = _colors(policies)
+    fig, ax = plt.subplots(figsize=(8, 0.45 * len(conditions) * max(1, len(policies)) + 1.2))
+    height = 0.8 / max(1, len(policies))
+    for i, p in enumerate(policies):
+        y = np.arange(len(conditions)) + (i - (len(policies) - 1) / 2) * height
+        values = [changes[p].get(c) for c in conditions]
+        ax.barh(y, [0.0 if v is None else v for v in values], height, color=colors[p], label=p)
+        capped = [yy for yy, v, c in zip(y, values, conditions) if v is None and c in changes[p]]
+        ax.plot([0.0] * len(capped), capped, "x", color="black", ms=7, label="capped" if capped and i == 0 else None)
+    ax.axvline(0.0, color="black", lw=0.8)
+    ax.set_yticks(np.arange(len(conditions)), [f"{track}, {tires}" for track, tires in conditions])
+    ax.invert_yaxis()
+    return _finish(fig, ax, path, "t_μ against the base controller [%] (negative: faster)", "", title, fontsize=7)

@@ -4,7 +4,20 @@ baselines that tables use (a config group's built-in options and generated circu
 residual, the observation size) comes from ``rl_env.factory``."""
 from __future__ import annotations
 
+import os
+
+from omegaconf import OmegaConf
+
 from rl_env.factory import group_config, is_e2e, safety_mode
+
+
+def parallel_runs(processes_per_run: int) -> int:
+    """How many runs fit the CPUs this process may use, each keeping ``processes_per_run`` busy (the
+    ``${parallel_runs:N}`` of ``conf/hydra/launcher/local.yaml`` and of evaluate sweeps)."""
+    return max(1, len(os.sched_getaffinity(0)) // int(processes_per_run))
+
+
+OmegaConf.register_new_resolver("parallel_runs", parallel_runs, replace=True)
 
 
 def on_track(cfg: dict, track: str) -> dict:

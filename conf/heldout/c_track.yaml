@@ -1,0 +1,5 @@
+# @package _global_
+# A held-out track of the generalist's zero-shot deployments (+experiment=generalist_zero_shot): the built-in
+# c_track, not in the pretraining pool (pretrain.tracks.builtin is empty by default).
+defaults:
+  - override /track: c_track
