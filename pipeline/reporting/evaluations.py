@@ -8,6 +8,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from pipeline.learner.checkpoint import CHECKPOINT_NAME
 from pipeline.reporting.sweep_figures import plot_vs_base
 from pipeline.reporting.tables import fmt
 from pipeline.runs.directory import CONFIG, FAILURE, SUMMARY, read_json
@@ -31,7 +32,9 @@ class Evaluation:
         if "policy" not in s:
             return s["controller"].upper()
         settings = " ".join(f"{k}={v}" for k, v in sorted(s.get("safety_settings", {}).items()))
-        return f"{s['controller']} {Path(s['policy']).name}, safety={s['safety']}" + (f" {settings}" if settings else "")
+        ckpt = Path(s["policy"])
+        name = ckpt.parents[1].name if ckpt.name == CHECKPOINT_NAME else ckpt.name  # a training run's: the run's name
+        return f"{s['controller']} {name}, safety={s['safety']}" + (f" {settings}" if settings else "")
 
     @property
     def base(self) -> str | None:
