@@ -354,6 +354,8 @@ def test_an_evaluate_sweep_compares_each_policy_with_its_base_on_each_track(tmp_
     make_evaluation(root, "y_map", [(8.0, 0)] * 3, track="y_track")
     make_evaluation(root, "y_rl", [(7.0, 1)] * 5, track="y_track", policy=ckpt, safety="model",
                     settings={"heading_margin": 0.05})  # 5 laps, all with violations: capped
+    for name in ("gen_s11_250m", "gen_s3_120m"):  # listed by the circuit's number, not alphabetically
+        make_evaluation(root, f"{name}_map", [(20.0, 0)] * 3, track=name)
     (root / "died" / ".hydra").mkdir(parents=True)
     (root / "died" / ".hydra" / "config.yaml").write_text(yaml.safe_dump({"clean_laps": CLEAN}))
     (root / "multirun.yaml").write_text(yaml.safe_dump({"hydra": {"job": {"name": "evaluate"}, "overrides": {
@@ -367,6 +369,7 @@ def test_an_evaluate_sweep_compares_each_policy_with_its_base_on_each_track(tmp_
     assert (f"**{arm}**: clean (complete, n_bound 0) on 0 of 2; t_μ at or below the base on 1 of 2 (1 without a "
             "comparison: the policy or the base capped, or no base run); mean change against the base over the 1 "
             "compared: -10.0 %.") in md
-    assert "1 of 5 runs have no summary (running, or died): died." in md
+    assert md.index("| c_track |") < md.index("| gen_s3_120m |") < md.index("| gen_s11_250m |") < md.index("| y_track |")
+    assert "1 of 7 runs have no summary (running, or died): died." in md
     assert (tmp_path / "report" / "vs_base.png").stat().st_size > 0
     assert "## Runs" not in md  # no training runs: no training sections

@@ -2,6 +2,7 @@
 base controller's on the same track and tires, and per policy how many it drove clean and at or below the base."""
 from __future__ import annotations
 
+import re
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,11 +63,17 @@ def find_evaluations(root: Path) -> list[Evaluation]:
     return [Evaluation(d, read_json(d / SUMMARY)) for d in dirs]
 
 
+def _natural(name: str) -> list:
+    """Sort key that orders gen_s3_120m before gen_s11_250m (numbers as numbers)."""
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name)]
+
+
 def _cell(e: Evaluation) -> str:
     s = e.summary
-    if s["verdict"] == "capped":
-        return f"capped: {s['laps_clean']} clean laps in {s['n_laps']}, n_bound {s['n_bound']}"
     stops = f", {s['n_filter']} heading-filter stops" if s.get("n_filter") else ""
+    if s["verdict"] == "capped":
+        laps = "1 clean lap" if s["laps_clean"] == 1 else f"{s['laps_clean']} clean laps"
+        return f"capped: {laps} in {s['n_laps']}, n_bound {s['n_bound']}{stops}"
     return f"{fmt(s['t_mean'])} (n_bound {s['n_bound']}{stops})"
 
 
@@ -90,7 +97,7 @@ def evaluations_section(evals: list[Evaluation], out: Path) -> list[str]:
         text += [f"{len(evals) - len(done)} of {len(evals)} runs have no summary (running, or died): "
                  + ", ".join(str(e.path.name) for e in evals if e.summary is None) + ".", ""]
     by = {(e.condition, e.arm): e for e in done}
-    conditions = sorted({e.condition for e in done}, key=lambda c: (c[1], c[0]))
+    conditions = sorted({e.condition for e in done}, key=lambda c: (c[1], _natural(c[0])))
     bases = sorted({e.arm for e in done if e.base is None})
     policies = sorted({e.arm for e in done if e.base is not None})
     header = ["track", "tires", *[f"{b} t_μ [s]" for b in bases]]
