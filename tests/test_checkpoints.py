@@ -43,6 +43,21 @@ def test_a_cut_short_or_empty_checkpoint_falls_back_to_the_previous_one(tmp_path
         read_checkpoint(path)
 
 
+def test_a_loaded_checkpoint_keeps_this_runs_target_entropy_and_gamma(tmp_path):
+    """init_from a pretrained checkpoint with sac.target_entropy / sac.gamma of its own: the networks and the
+    entropy coefficient come from the checkpoint, the settings from the run (they were silently overwritten)."""
+    path = tmp_path / "checkpoint.pt"
+    actor, loss, updater = learner(1)
+    with torch.no_grad():
+        loss.log_alpha.fill_(-2.6)
+    save_checkpoint(path, actor, loss, updater, None, {"n": 1})
+    sac = {**default_config()["sac"], "target_entropy": -8.0, "gamma": 0.9}
+    actor2, loss2, _ = make_sac(SACConfig.from_mapping(sac), 129)
+    load_checkpoint(path, actor=actor2, loss=loss2)
+    assert float(loss2.target_entropy) == -8.0 and float(loss2.value_estimator.gamma) == pytest.approx(0.9)
+    assert float(loss2.log_alpha) == pytest.approx(-2.6) and torch.equal(weights(actor2), weights(actor))
+
+
 def test_a_full_disk_during_a_write_keeps_the_last_checkpoint(tmp_path, monkeypatch):
     path = tmp_path / "checkpoint.pt"
     actor, loss, updater = learner(1)

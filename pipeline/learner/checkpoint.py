@@ -93,11 +93,18 @@ def check_networks(path: Path, config: dict) -> None:
         raise CheckpointError(f"{path}: its networks do not fit this run: " + ", ".join(diff))
 
 
+# Entries of SACLoss's state_dict that are settings, not learned: sac.target_entropy, sac.alpha_init and the
+# value estimator's sac.gamma. A loaded checkpoint keeps the run's own (init_from with another target entropy).
+LOSS_SETTINGS = ("_target_entropy", "alpha_init", "_value_estimator.")
+
+
 def load_checkpoint(path: Path, actor=None, loss=None, updater=None) -> dict:
-    """Load the latest readable checkpoint (see :func:`read_checkpoint`) into the given modules."""
+    """Load the latest readable checkpoint (see :func:`read_checkpoint`) into the given modules: the networks,
+    the entropy coefficient and the optimizer; the loss's settings (:data:`LOSS_SETTINGS`) stay this run's."""
     state = read_checkpoint(path)
     if loss is not None:
-        loss.load_state_dict(state["loss"])
+        own = {k: v for k, v in loss.state_dict().items() if k.startswith(LOSS_SETTINGS)}
+        loss.load_state_dict({**state["loss"], **own})
         loss.refresh_param_cache()
     if actor is not None:
         actor.load_state_dict(state["actor"])
