@@ -142,6 +142,13 @@ def test_a_tiny_pretraining_run_resumes_exports_and_loads_into_an_on_board_learn
         assert torch.equal(value, state["actor"][name]), name
     for name, value in loss.state_dict().items():  # critics, their targets and the entropy coefficient
         assert torch.equal(value, state["loss"][name]), name
+    # pretraining goes on from it with init_from= (another pool or car): with the buffer's warm-up never reached,
+    # no update moves the networks, so they are the checkpoint's
+    pretrain(f"init_from={exported}", "pretrain.env_steps=400", "sac.warmup_frames=10000", f"hydra.run.dir={tmp_path / 'more'}")
+    more = torch.load(tmp_path / "more" / "learner" / "checkpoint.pt", weights_only=False)
+    assert more["counters"]["updates"] == 0 and torch.equal(more["log_alpha"], state["log_alpha"])
+    assert all(torch.equal(v, state["actor"][k]) for k, v in more["actor"].items())
+    assert json.loads((tmp_path / "more" / "provenance.json").read_text())["init_from"] == str(exported)
     out = subprocess.run([sys.executable, "-m", "pipeline.evaluate", f"policy={exported}", "track=y_track", "clean_laps=1",
                           "max_laps=2", f"hydra.run.dir={tmp_path / 'eval'}"], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]

@@ -67,7 +67,8 @@ def provenance(cfg: dict, tracks: list[dict], counters: Counters, wall_s: float,
     trained = [t["name"] for t in tracks]
     return {"command": " ".join(["python -m pipeline.pretrain", *sys.argv[1:]]), "commit": commit(), "config": cfg,
             "tracks": trained, "held_out": [t for t in BUILTIN_TRACKS if t not in trained],
-            "randomise": cfg["pretrain"]["randomise"], "env_steps": counters.env_steps, "updates": counters.updates,
+            "randomise": cfg["pretrain"]["randomise"], "init_from": cfg.get("init_from"),
+            "env_steps": counters.env_steps, "updates": counters.updates,
             "wall_s": wall_s, "workers": cfg["pretrain"]["workers"], "collector": collector, "finished": done,
             "written": time.time()}
 
@@ -101,6 +102,11 @@ def pretrain(cfg: dict, run_dir: Path, resume: bool = False) -> dict:
         kept, dropped = recover_buffer(rb, learner_dir / "buffer")
         log.info("resuming at %d env steps, %d updates; the buffer goes on with %d transitions (%d dropped)",
                  counters.env_steps, counters.updates, kept, dropped)
+    elif cfg.get("init_from"):  # go on from a checkpoint (e.g. pretrained/map_turbo.pt) with this run's pool and car
+        load_checkpoint(Path(cfg["init_from"]), actor=actor, loss=loss)
+        log.info("starting from the networks and entropy coefficient of %s (a fresh optimizer and buffer)",
+                 cfg["init_from"])
+    acts_from_start = resume or bool(cfg.get("init_from"))  # no random-action warm-up for a policy that drives
     algo = lcfg.algo
     writer = StreamWriter(rb, lambda: make_write_transforms(
         HDRA(steps=algo.hdra_steps, penalty=cfg["rl"]["penalty"]) if algo.hdra else None,
@@ -113,7 +119,7 @@ def pretrain(cfg: dict, run_dir: Path, resume: bool = False) -> dict:
     left = max(p["env_steps"] - counters.env_steps, 0)  # a budget rounded up to whole batches of every worker
     batches = -(-left // (p["frames_per_batch"] * p["workers"])) * p["workers"]
     collector = make_parallel_collector(env_kwargs, actor, p["frames_per_batch"], batches * p["frames_per_batch"],
-                                        init_random_frames=0 if resume else warmup, ray=p["ray"])
+                                        init_random_frames=0 if acts_from_start else warmup, ray=p["ray"])
     kind = type(collector).__name__
     sample = make_sampler(rb, lcfg)
     metrics = MetricsCSV(learner_dir / "train_metrics.csv")
