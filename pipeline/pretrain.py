@@ -4,6 +4,7 @@
     python -m pipeline.pretrain pretrain.env_steps=200000 pretrain.export=pretrained/my_car.pt
     python -m pipeline.pretrain pretrain.ray.address=auto pretrain.workers=32   # on a Ray cluster
     python -m pipeline.pretrain resume=pretrained/runs/<run dir> [pretrain.env_steps=...]   # go on
+    python -m pipeline.pretrain init_from=pretrained/map_turbo.pt tires=<yours> pretrain.max_wall_min=20   # from a checkpoint
     python -m pipeline.train init_from=<run dir>/learner/checkpoint.pt    # fine-tune on board from it
     python -m pipeline.evaluate policy=<run dir> track=y_track            # deploy it zero-shot
 
