@@ -64,11 +64,18 @@ class Domain:
     noise: float
 
 
-def track_pool(generated: int, seed: int, lengths: Range, builtin: list[str] = ()) -> list[dict]:
+LENGTH_SPREADS = ("uniform", "log")  # pretrain.tracks.spread: how the pool's circuit lengths are drawn
+
+
+def track_pool(generated: int, seed: int, lengths: Range, builtin: list[str] = (), spread: str = "uniform") -> list[dict]:
     """The track configs of pretraining: ``generated`` circuits (seeds ``seed``, ``seed + 1``, ..., lengths
-    drawn uniformly from ``lengths`` with ``seed``) and the built-in tracks named in ``builtin``."""
+    drawn from ``lengths`` with ``seed``: uniformly, or log-uniformly, as many 30-60 m lab tracks as 250-500 m
+    circuits) and the built-in tracks named in ``builtin``."""
     rng = np.random.default_rng(seed)
-    pool = [generated_track(f"{seed + i}:{int(round(rng.uniform(*lengths)))}") for i in range(generated)]
+    lo, hi = (np.log(lengths[0]), np.log(lengths[1])) if spread == "log" else lengths
+    draws = rng.uniform(lo, hi, generated)
+    metres = np.exp(draws) if spread == "log" else draws
+    pool = [generated_track(f"{seed + i}:{int(round(m))}") for i, m in enumerate(metres)]
     return pool + [group_config("track", name) for name in builtin]
 
 

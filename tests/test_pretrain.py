@@ -83,6 +83,16 @@ def test_each_workers_transitions_go_through_their_own_n_step_windows(tmp_path):
         writer.extend(torch.cat([frames(0, 0, 2, 1.0), frames(1, 0, 2, 1.0)]))
 
 
+def test_a_log_spread_pool_has_as_many_short_circuits_as_long_ones():
+    """pretrain.tracks.spread=log: lengths log-uniform in the range, so lab-sized circuits are not left to luck."""
+    def lengths(spread):
+        return np.array([t["length"] for t in track_pool(400, 1000, (30.0, 500.0), spread=spread)])
+    log, uniform = lengths("log"), lengths("uniform")
+    assert log.min() >= 30 and log.max() <= 500
+    short, long_ = np.mean(log < 100), np.mean(log > 150)  # ln(100/30) : ln(500/150), both ~0.42 of ln(500/30)
+    assert abs(short - long_) < 0.08 and np.mean(uniform < 100) < 0.2
+
+
 def test_a_ray_address_without_ray_is_one_line_with_the_install_command(monkeypatch):
     from collectors.parallel import make_parallel_collector
 
@@ -97,6 +107,7 @@ def test_a_ray_address_without_ray_is_one_line_with_the_install_command(monkeypa
     (["pretrain.tracks.builtin=[monza]"], "pretrain.tracks.builtin=[monza]: must be a list of built-in tracks"),
     (["pretrain.tracks.lengths=[10,80]"], "pretrain.tracks.lengths=[10, 80]: must be within [20, 2000] m"),
     (["pretrain.workers=0"], "pretrain.workers=0: must be >= 1"),
+    (["pretrain.tracks.spread=even"], "pretrain.tracks.spread=even: must be one of uniform, log"),
 ])
 def test_bad_pretrain_config_is_one_line(overrides, message):
     from pipeline.runs.validate import validate_pretrain_config

@@ -21,7 +21,7 @@ from envs.world import ConfigError, from_mapping, make_tires, make_track, make_v
 from losses.config import ACTIVATIONS, UPDATE_MODES, SACConfig, cxx_compiler
 from pipeline.learner.checkpoint import check_networks
 from pipeline.learner.config import AlgoConfig, LearnerConfig
-from rl_env.domains import DomainRanges
+from rl_env.domains import LENGTH_SPREADS, DomainRanges
 from rl_env.factory import (
     E2E_CONTROLLER,
     check_filterable,
@@ -279,6 +279,8 @@ def check_pretrain(cfg: Mapping) -> None:
     lo, hi = get(cfg, "pretrain.tracks.lengths")
     if not 20.0 <= lo <= hi <= 2000.0:
         raise bad("pretrain.tracks.lengths", [lo, hi], "must be within [20, 2000] m")
+    if get(cfg, "pretrain.tracks.spread") not in LENGTH_SPREADS:
+        raise bad("pretrain.tracks.spread", get(cfg, "pretrain.tracks.spread"), f"must be one of {', '.join(LENGTH_SPREADS)}")
     builtin = get(cfg, "pretrain.tracks.builtin")
     if not isinstance(builtin, list) or any(t not in BUILTIN_TRACKS for t in builtin):
         raise bad("pretrain.tracks.builtin", builtin, f"must be a list of built-in tracks ({', '.join(BUILTIN_TRACKS)})")
