@@ -72,9 +72,7 @@ def track_pool(generated: int, seed: int, lengths: Range, builtin: list[str] = (
     drawn from ``lengths`` with ``seed``: uniformly, or log-uniformly, as many 30-60 m lab tracks as 250-500 m
     circuits) and the built-in tracks named in ``builtin``."""
     rng = np.random.default_rng(seed)
-    lo, hi = (np.log(lengths[0]), np.log(lengths[1])) if spread == "log" else lengths
-    draws = rng.uniform(lo, hi, generated)
-    metres = np.exp(draws) if spread == "log" else draws
+    metres = np.exp(rng.uniform(*np.log(lengths), generated)) if spread == "log" else rng.uniform(*lengths, generated)
     pool = [generated_track(f"{seed + i}:{int(round(m))}") for i, m in enumerate(metres)]
     return pool + [group_config("track", name) for name in builtin]
 

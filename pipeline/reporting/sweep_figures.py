@@ -161,12 +161,14 @@ def plot_vs_base(path: Path, changes: dict[str, dict[tuple[str, str], float | No
     colors = _colors(policies)
     fig, ax = plt.subplots(figsize=(8, 0.45 * len(conditions) * max(1, len(policies)) + 1.2))
     height = 0.8 / max(1, len(policies))
+    marked = False  # the first x gets the legend's label, whichever policy it belongs to
     for i, p in enumerate(policies):
         y = np.arange(len(conditions)) + (i - (len(policies) - 1) / 2) * height
         values = [changes[p].get(c) for c in conditions]
         ax.barh(y, [0.0 if v is None else v for v in values], height, color=colors[p], label=p)
         capped = [yy for yy, v, c in zip(y, values, conditions) if v is None and c in changes[p]]
-        ax.plot([0.0] * len(capped), capped, "x", color="black", ms=7, label="capped" if capped and i == 0 else None)
+        ax.plot([0.0] * len(capped), capped, "x", color="black", ms=7, label="capped" if capped and not marked else None)
+        marked = marked or bool(capped)
     ax.axvline(0.0, color="black", lw=0.8)
     ax.set_yticks(np.arange(len(conditions)), [f"{track}, {tires}" for track, tires in conditions])
     ax.invert_yaxis()
