@@ -20,7 +20,8 @@ pretrain:
     generated: 24         # generated circuits (envs/tracks/generate.py), seeds seed, seed + 1, ...
     seed: 1000            # far from the generated circuits the experiments evaluate on (seeds 11-13, 0-10)
     lengths: [30, 500]    # m, drawn per circuit
-    spread: uniform       # uniform, or log: log-uniform, as many short lab tracks as long circuits (docs/generalist.md)
+    spread: log           # log: log-uniform, as many short lab tracks as long circuits; or uniform (docs/generalist.md)
+    width_scale: [0.7, 1.0]  # factor on each circuit's widths, drawn uniformly: down to a narrow lab track's 1.3 m
     builtin: []           # built-in tracks to train on too; none by default: c_track and y_track are held out
   randomise:              # uniform per episode; factors on the config's nominal car (rl_env/domains.py)
     mu_scale: [0.85, 1.15]

@@ -67,13 +67,17 @@ class Domain:
 LENGTH_SPREADS = ("uniform", "log")  # pretrain.tracks.spread: how the pool's circuit lengths are drawn
 
 
-def track_pool(generated: int, seed: int, lengths: Range, builtin: list[str] = (), spread: str = "uniform") -> list[dict]:
+def track_pool(generated: int, seed: int, lengths: Range, builtin: list[str] = (), spread: str = "uniform",
+               width_scale: Range = (1.0, 1.0)) -> list[dict]:
     """The track configs of pretraining: ``generated`` circuits (seeds ``seed``, ``seed + 1``, ..., lengths
     drawn from ``lengths`` with ``seed``: uniformly, or log-uniformly, as many 30-60 m lab tracks as 250-500 m
-    circuits) and the built-in tracks named in ``builtin``."""
+    circuits; a factor on their widths drawn uniformly from ``width_scale``) and the built-in tracks named in
+    ``builtin``."""
     rng = np.random.default_rng(seed)
     metres = np.exp(rng.uniform(*np.log(lengths), generated)) if spread == "log" else rng.uniform(*lengths, generated)
-    pool = [generated_track(f"{seed + i}:{int(round(m))}") for i, m in enumerate(metres)]
+    scales = rng.uniform(*width_scale, generated)  # drawn after the lengths: a pool's lengths do not depend on it
+    pool = [generated_track(f"{seed + i}:{int(round(m))}", round(float(w), 3))
+            for i, (m, w) in enumerate(zip(metres, scales))]
     return pool + [group_config("track", name) for name in builtin]
 
 

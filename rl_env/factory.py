@@ -44,9 +44,9 @@ def group_config(group: str, name: str) -> dict:
     return OmegaConf.to_container(OmegaConf.load(path), resolve=True)  # type: ignore[return-value]
 
 
-def generated_track(spec: str) -> dict:
+def generated_track(spec: str, width_scale: float = 1.0) -> dict:
     """The track config of the generated circuit ``"SEED:LENGTH"``, as ``track=generated track.seed=SEED
-    track.length=LENGTH`` composes it (its name from ``conf/track/generated.yaml``)."""
+    track.length=LENGTH track.width_scale=...`` composes it (its name from ``conf/track/generated.yaml``)."""
     seed, _, length = spec.partition(":")
     try:
         seed_n, length_m = int(seed), float(length)
@@ -54,6 +54,7 @@ def generated_track(spec: str) -> dict:
         raise ValueError(f"{spec!r}: expected SEED:LENGTH, e.g. 11:250") from None
     node = OmegaConf.load(CONF_DIR / "track" / "generated.yaml")
     node.seed, node.length = seed_n, int(length_m) if length_m.is_integer() else length_m
+    node.width_scale = width_scale
     return OmegaConf.to_container(node, resolve=True)  # type: ignore[return-value]
 
 

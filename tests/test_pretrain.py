@@ -93,6 +93,16 @@ def test_a_log_spread_pool_has_as_many_short_circuits_as_long_ones():
     assert abs(short - long_) < 0.08 and np.mean(uniform < 100) < 0.2
 
 
+def test_a_pool_draws_narrow_circuits_without_changing_its_lengths():
+    """pretrain.tracks.width_scale: narrow lab-track widths in the pool; the lengths drawn for a seed stay the same."""
+    narrow = track_pool(40, 1000, (30.0, 500.0), width_scale=(0.7, 1.0))
+    plain_ = track_pool(40, 1000, (30.0, 500.0))
+    assert [t["length"] for t in narrow] == [t["length"] for t in plain_]
+    scales = np.array([t["width_scale"] for t in narrow])
+    assert scales.min() >= 0.7 and scales.max() <= 1.0 and np.ptp(scales) > 0.2
+    assert {t["width_scale"] for t in plain_} == {1.0}
+
+
 def test_a_ray_address_without_ray_is_one_line_with_the_install_command(monkeypatch):
     from collectors.parallel import make_parallel_collector
 
@@ -108,6 +118,7 @@ def test_a_ray_address_without_ray_is_one_line_with_the_install_command(monkeypa
     (["pretrain.tracks.lengths=[10,80]"], "pretrain.tracks.lengths=[10, 80]: must be within [20, 2000] m"),
     (["pretrain.workers=0"], "pretrain.workers=0: must be >= 1"),
     (["pretrain.tracks.spread=even"], "pretrain.tracks.spread=even: must be one of uniform, log"),
+    (["pretrain.tracks.width_scale=[0.3,1.0]"], "pretrain.tracks.width_scale=[0.3, 1.0]: must be within [0.5, 1.5]"),
 ])
 def test_bad_pretrain_config_is_one_line(overrides, message):
     from pipeline.runs.validate import validate_pretrain_config
@@ -129,7 +140,7 @@ def test_a_tiny_pretraining_run_resumes_exports_and_loads_into_an_on_board_learn
     run, exported = tmp_path / "run", tmp_path / "pretrained" / "tiny.pt"
     pretrain("pretrain.env_steps=1200", "pretrain.checkpoint_every_steps=600", f"hydra.run.dir={run}")
     record = json.loads((run / "provenance.json").read_text())
-    assert record["tracks"] == ["gen_s1000_61m", "gen_s1001_64m"] and record["held_out"] == ["c_track", "y_track"]
+    assert record["tracks"] == ["gen_s1000_57m", "gen_s1001_61m"] and record["held_out"] == ["c_track", "y_track"]
     assert record["env_steps"] >= 1200 and record["finished"] and record["collector"] == "MultiAsyncCollector"
     assert record["randomise"]["mu_scale"] == [0.85, 1.15] and "pretrain.env_steps=1200" in record["command"]
     first = torch.load(run / "learner" / "checkpoint.pt", weights_only=False)

@@ -56,6 +56,28 @@ def test_circuit_is_closed_simple_and_drivable(seed, length):
     assert np.hypot(*(near[-1] - near[0])) > 0.998 * np.hypot(*np.diff(near, axis=0).T).sum()
 
 
+@pytest.mark.parametrize("seed, length", [(0, 30.0), (2, 60.0), (3, 150.0)])
+def test_width_scale_narrows_the_same_circuit_and_stays_drivable(seed, length):
+    """track.width_scale=0.7: the widths of a narrow lab track (1.26-2.1 m); scale 1 is the default circuit."""
+    assert np.array_equal(generate_centerline(seed, length, width_scale=1.0), circuit(seed, length))
+    table = generate_centerline(seed, length, width_scale=0.7)
+    width = table[:, 2] + table[:, 3]
+    assert width.min() >= 0.7 * 1.8 - 1e-9 and width.max() <= 0.7 * 3.0 + 1e-9
+    assert width.mean() < 0.8 * (circuit(seed, length)[:, 2:].sum(1)).mean()
+    xy = table[:, :2]
+    curve = ClosedCurve(xy, spacing=0.1)
+    assert (1.0 / np.abs(curve.curvature(curve.s_knots[:-1]))).min() >= np.maximum(table[:, 2], table[:, 3]).max() + 0.5
+    left, right = boundaries(table)
+    assert first_crossing(left, right, False)[0] < 0
+
+
+def test_width_scale_out_of_range_is_one_clear_error():
+    with pytest.raises(ValueError, match="width_scale must be a factor between 0.5 and 1.5, got 0.2"):
+        generate_centerline(0, 60.0, width_scale=0.2)
+    with pytest.raises(ValueError, match="give it with width null"):
+        generate_centerline(0, 60.0, width=2.0, width_scale=0.8)
+
+
 @pytest.mark.parametrize("seed, length", [(0, 30.0), (1, 60.0), (1, 250.0), (5, 450.0)])
 def test_circuit_loads_as_a_track_with_a_raceline(seed, length):
     """Circuits whose raceline solves quickly: on some others (e.g. seed 1 at 450 m) the solver takes 5-40 s."""

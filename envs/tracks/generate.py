@@ -28,21 +28,27 @@ NOISE_KAPPA = 0.06  # 1/m, the most curvature the noise may add (larger noise is
 MAX_TRIES = 400
 
 
-def generate_centerline(seed: int, length: float, width: float | None = None, noise: float = 0.02) -> np.ndarray:
+def generate_centerline(seed: int, length: float, width: float | None = None, noise: float = 0.02,
+                        width_scale: float = 1.0) -> np.ndarray:
     """(N, 4) centreline x, y, w_right, w_left (closed, last point not repeated) of a random circuit.
 
-    ``width`` is the constant total width; None draws one that varies smoothly within 1.8-3.0 m.
+    ``width`` is the constant total width; None draws one that varies smoothly within 1.8-3.0 m, times
+    ``width_scale`` (0.7: 1.26-2.1 m, a narrow lab track's; narrower tracks also allow tighter hairpins).
     """
     if not 20.0 <= length <= 2000.0:
         raise ValueError(f"length must be between 20 and 2000 m, got {length:g}")
     if width is not None and not 1.0 <= width <= 6.0:
         raise ValueError(f"width must be a total track width between 1.0 and 6.0 m, got {width:g}")
+    if not 0.5 <= width_scale <= 1.5:
+        raise ValueError(f"width_scale must be a factor between 0.5 and 1.5, got {width_scale:g}")
+    if width is not None and width_scale != 1.0:
+        raise ValueError(f"width_scale scales the varying widths: give it with width null, not width {width:g}")
     if not noise >= 0.0:
         raise ValueError(f"noise must be >= 0 m, got {noise:g}")
     rng = np.random.default_rng(seed)
     n = max(int(round(length / SPACING)), 16)
     for _ in range(MAX_TRIES):
-        wr, wl = _widths(rng, n, length, width)
+        wr, wl = _widths(rng, n, length, width, width_scale)
         segments = _design(rng, length, float(np.maximum(wr, wl).max()) + 0.5 * WALL_GAP + RADIUS_MARGIN)
         if segments is None:
             continue
@@ -68,12 +74,13 @@ def _slam_noise(rng: np.random.Generator, n: int, ds: float, noise: float) -> np
     return d * min(1.0, NOISE_KAPPA / bend) if bend > 0.0 else d
 
 
-def _widths(rng: np.random.Generator, n: int, length: float, width: float | None) -> tuple[np.ndarray, np.ndarray]:
-    """Right and left half-widths: constant ``width`` / 2, or a smooth total of 1.8-3.0 m split 46-54 %."""
+def _widths(rng: np.random.Generator, n: int, length: float, width: float | None,
+            scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """Right and left half-widths: constant ``width`` / 2, or a smooth total of 1.8-3.0 m times ``scale``, split 46-54 %."""
     if width is not None:
         return np.full(n, 0.5 * width), np.full(n, 0.5 * width)
     mean = np.interp(length, [30.0, 500.0], [2.1, 2.5]) + rng.uniform(-0.1, 0.1)
-    total = np.clip(mean + rng.uniform(0.1, 0.25) * _smooth(rng, n, 4.0 / SPACING), 1.8, 3.0)
+    total = scale * np.clip(mean + rng.uniform(0.1, 0.25) * _smooth(rng, n, 4.0 / SPACING), 1.8, 3.0)
     split = 0.5 + 0.04 * _smooth(rng, n, 4.0 / SPACING)
     return total * split, total * (1.0 - split)
 
@@ -184,11 +191,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, required=True)
     ap.add_argument("--length", type=float, required=True, help="lap length [m], 20-2000")
     ap.add_argument("--width", type=float, default=None, help="constant total width [m], 1-6 (default: varying 1.8-3.0)")
+    ap.add_argument("--width-scale", type=float, default=1.0, help="factor on the varying widths, 0.5-1.5")
     ap.add_argument("--noise", type=float, default=0.02, help="std of the smooth lateral noise [m]")
     ap.add_argument("--out", type=Path, required=True, help="folder for centerline.csv and preview.png")
     args = ap.parse_args(argv)
     try:
-        table = generate_centerline(args.seed, args.length, args.width, args.noise)
+        table = generate_centerline(args.seed, args.length, args.width, args.noise, args.width_scale)
     except ValueError as e:
         ap.error(str(e))
     args.out.mkdir(parents=True, exist_ok=True)

@@ -112,7 +112,7 @@ def pretrain(cfg: dict, run_dir: Path, resume: bool = False) -> dict:
         HDRA(steps=algo.hdra_steps, penalty=cfg["rl"]["penalty"]) if algo.hdra else None,
         n_steps=algo.n_step, gamma=lcfg.sac.gamma))
     tracks = track_pool(p["tracks"]["generated"], p["tracks"]["seed"], tuple(p["tracks"]["lengths"]),
-                        p["tracks"]["builtin"], p["tracks"]["spread"])
+                        p["tracks"]["builtin"], p["tracks"]["spread"], tuple(p["tracks"]["width_scale"]))
     env_kwargs = [{"cfg": cfg, "tracks": tracks, "ranges": p["randomise"], "episode_s": p["episode_s"],
                    "seed": 7919 * cfg["seed"] + 104729 * i + counters.env_steps, "stream": i} for i in range(p["workers"])]
     warmup = max(lcfg.sac.warmup_frames, lcfg.sac.batch_size)

@@ -281,6 +281,10 @@ def check_pretrain(cfg: Mapping) -> None:
         raise bad("pretrain.tracks.lengths", [lo, hi], "must be within [20, 2000] m")
     if get(cfg, "pretrain.tracks.spread") not in LENGTH_SPREADS:
         raise bad("pretrain.tracks.spread", get(cfg, "pretrain.tracks.spread"), f"must be one of {', '.join(LENGTH_SPREADS)}")
+    pair(cfg, "pretrain.tracks.width_scale", "min, max factor")
+    lo, hi = get(cfg, "pretrain.tracks.width_scale")
+    if not 0.5 <= lo <= hi <= 1.5:
+        raise bad("pretrain.tracks.width_scale", [lo, hi], "must be within [0.5, 1.5] (factors on the generated widths)")
     builtin = get(cfg, "pretrain.tracks.builtin")
     if not isinstance(builtin, list) or any(t not in BUILTIN_TRACKS for t in builtin):
         raise bad("pretrain.tracks.builtin", builtin, f"must be a list of built-in tracks ({', '.join(BUILTIN_TRACKS)})")
