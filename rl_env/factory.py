@@ -156,8 +156,9 @@ def safety_config(cfg: Mapping) -> SafetyConfig:
     if raw["heading"] is None:  # saved while the default was null: E2E only
         raw["heading"] = c["rl"]["mode"] == "e2e"
     s = from_mapping(SafetyConfig, raw, "safety")
-    if not isinstance(s.heading, bool):
-        raise ConfigError(f"safety.heading={s.heading}: must be true or false")
+    for key in ("heading", "hold"):
+        if not isinstance(getattr(s, key), bool):
+            raise ConfigError(f"safety.{key}={getattr(s, key)}: must be true or false")
     if s.heading_margin > 0 and not s.heading:
         raise ConfigError(f"safety.heading_margin={s.heading_margin}: it applies with safety.heading=true")
     psi_min = c["rl"]["psi_filter"][0]
@@ -201,7 +202,7 @@ def make_safety_filter(cfg: Mapping, s: SafetyConfig, world: World, recovery: Co
                         budget_s=s.budget_ms / 1000.0, delay=s.delay,
                         rear_axle_offset=world.car.rear_axle_offset,
                         backup=(0.0, rl.speed_residual[0]) if world.controller is not None else (0.0, 0.0),
-                        clock=time.perf_counter if on_wall_clock(cfg) else time.thread_time)
+                        clock=time.perf_counter if on_wall_clock(cfg) else time.thread_time, hold=s.hold)
 
 
 def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=None, curricula: Curricula | None = None,

@@ -8,8 +8,9 @@ slowest speed residual, -0.5 m/s: braking helps wherever the base alone would le
 ``fallback`` controller with its speed capped at :func:`fallback_speed`: no faster than the car drives, at
 most ``FALLBACK_SPEED``: it never speeds a slow car up). An action is safe iff the rear-axle
 centre keeps at least ``margin`` to both boundaries at every predicted tick. The proposed residual (E2E: the
-command) is tried scaled by each of ``scales`` in order (1.0 = unchanged); the first safe one is applied. If
-none is, the fallback is: the ``backup`` residual or, in E2E mode, the fallback controller
+command) is tried scaled by each of ``scales`` in order (1.0 = unchanged), with ``hold`` (residual mode) then its
+steering scaled by each with the ``backup`` speed residual, predicted held over the horizon (braking on the car's own
+line); the first safe one is applied. If none is, the fallback is: the ``backup`` residual or, in E2E mode, the fallback controller
 (``Decision.command``: its speed-capped command at this state), itself predicted: where that leaves the track it
 brakes to ``FALLBACK_MIN_SPEED`` instead (a car turned towards a wall at 4 m/s turns tighter at 1 m/s).
 Compute is bounded: past ``budget_s`` (wall time on a car; the thread's CPU time in a simulation, whose results
@@ -108,6 +109,8 @@ class SafetyConfig:
     heading: bool  # a safe prediction also keeps the heading filter's limit, so the heading filter's stop
     # (and the recovery after it) is avoided, not waited for (conf/safety/model.yaml says why)
     heading_margin: float = 0.0  # rad the predicted heading error keeps inside that limit
+    hold: bool = False  # residual mode: before the fallback, try the proposal's steering with the backup's braking,
+    # held over the horizon (conf/safety/model.yaml says when it helps)
 
 
 @dataclass(frozen=True)
@@ -121,6 +124,8 @@ class Decision:
     timed_out: bool  # the compute budget ran out before a safe candidate was found
     change: tuple[float, float]  # |delta steer|, |delta speed| between the proposed and the applied residual
     command: tuple[float, float] | None = None  # E2E fallback: the fallback controller's command at this state
+    held: bool = False  # residual mode: the steering residual scaled by command_scale and the backup's speed
+    # residual, predicted held over the horizon
 
 
 def clearance(track: Track, margin: float, step: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
@@ -164,7 +169,7 @@ class SafetyFilter:
                  horizon: float = 1.2, margin: float = 0.1, step_s: float = 0.1, dt: float = 0.025,
                  scales: tuple[float, ...] = (1.0, 0.5, 0.25, 0.0), budget_s: float = 0.005, delay: float = 0.02,
                  rear_axle_offset: float | None = None, backup: tuple[float, float] = (0.0, 0.0),
-                 clock: Callable[[], float] = time.perf_counter):
+                 clock: Callable[[], float] = time.perf_counter, hold: bool = False):
         for c in (base, fallback):
             if c is not None and not c.uses_raceline:
                 raise ValueError(f"{type(c).__name__} drives on the LiDAR, which the safety filter cannot predict")
@@ -173,6 +178,7 @@ class SafetyFilter:
         self.curve = track.raceline.curve
         self.base, self.fallback = base, fallback
         self.backup = (float(backup[0]), float(backup[1]))  # residual mode: the residual of the fallback (the base + it)
+        self.hold = hold and base is not None  # residual mode only: E2E's fallback is a controller, not a residual
         self.p = param_vector(vehicle, tires)
         self.l_r = vehicle.l_r
         # the estimate's pose is at ``rear_axle_offset`` ahead of the rear axle (a real car's odometry frame),
@@ -202,14 +208,16 @@ class SafetyFilter:
         return ok == 1, s
 
     def predict(self, state: CarState, residual: tuple[float, float], last_command: tuple[float, float] | None = None,
-                age: float = 0.0, fallback_cap: float | None = None, heading_limit: float = math.inf
-                ) -> tuple[np.ndarray, bool]:
+                age: float = 0.0, fallback_cap: float | None = None, heading_limit: float = math.inf,
+                backup: tuple[float, float] | None = None) -> tuple[np.ndarray, bool]:
         """Rear-axle positions (n_ticks, 2) of the predicted ticks and whether all keep the margin (the
         prediction stops at the first one that does not). ``age``: how old the estimate is (a real car's
         odometry: 5-20 ms); with ``last_command`` the car is first driven that long on it; ``fallback_cap``: the
         E2E fallback's speed cap (default :func:`fallback_speed` of the car's speed); ``heading_limit``: a limit on
-        |heading - raceline heading| [rad] (the heading filter's) that a safe prediction keeps too. Raises
-        FloatingPointError on a non-finite state or prediction."""
+        |heading - raceline heading| [rad] (the heading filter's) that a safe prediction keeps too; ``backup``: the
+        residual after the first RL step (default: the filter's ``backup``). Raises FloatingPointError on a
+        non-finite state or prediction."""
+        backup = self.backup if backup is None else backup
         ctrl = self.base if self.base is not None else self.fallback
         x = np.array([state.x + self.cg_ahead * math.cos(state.yaw), state.y + self.cg_ahead * math.sin(state.yaw),
                       state.yaw, state.v_x, state.v_y, state.yaw_rate, 0.0])
@@ -224,7 +232,7 @@ class SafetyFilter:
         rear = np.empty((self.n_ticks, 2))
         status, count = _rollout(
             x, first, self.p, self.l_r, self.dt, self.delay, self.n_ticks, self.n_step, float(residual[0]),
-            float(residual[1]), self.base is not None, self.backup[0], self.backup[1],
+            float(residual[1]), self.base is not None, float(backup[0]), float(backup[1]),
             fallback_speed(state.v_x) if fallback_cap is None else fallback_cap,
             last_command is not None, *(last_command if last_command is not None else (0.0, 0.0)), *ctrl.kernel_args,
             -1.0 if ctrl._s is None else ctrl._s, ctrl._steer,
@@ -243,13 +251,12 @@ class SafetyFilter:
         proposed = (float(residual[0]), float(residual[1]))
         timed_out = False
         try:
-            for scale in self.scales:
+            for r, scale, held in self._candidates(proposed):
                 if self.clock() >= deadline:  # checked between rollouts: one is bounded (n_ticks) and takes ~0.1 ms
                     timed_out = True
                     break
-                r = (scale * proposed[0], scale * proposed[1])
-                if self.predict(state, r, last_command, age, heading_limit=heading_limit)[1]:
-                    return self._decide(proposed, r, scale, False)
+                if self.predict(state, r, last_command, age, heading_limit=heading_limit, backup=r if held else None)[1]:
+                    return self._decide(proposed, r, scale, False, held=held)
         except PREDICTION_ERRORS:  # non-finite state or prediction
             self.errors += 1
         command = None
@@ -258,6 +265,20 @@ class SafetyFilter:
             if state.is_finite():
                 command = self._e2e_fallback(state, last_command, age, deadline, heading_limit)
         return self._decide(proposed, command or self.backup, None, timed_out, command)
+
+    def _candidates(self, proposed: tuple[float, float]) -> list[tuple[tuple[float, float], float, bool]]:
+        """(residual, scale, held) in the order tried: the proposal scaled by each of ``scales`` (the backup after
+        one step); with ``hold`` then its steering scaled by each with the backup's speed residual, held over the
+        whole horizon (braking on the car's own line). Without those, a car held off the raceline at top speed by
+        the steering residual got the base's steering back in one step when the first kind failed (the fallback
+        phase of each of them), and spun (gen_s13_450m: docs/generalist.md)."""
+        out = [((k * proposed[0], k * proposed[1]), k, False) for k in self.scales]
+        if self.hold:
+            for k in self.scales:
+                r = (k * proposed[0], self.backup[1])
+                if r != self.backup:  # the backup itself is the fallback, applied unchecked
+                    out.append((r, k, True))
+        return out
 
     def _e2e_fallback(self, state: CarState, last_command: tuple[float, float] | None, age: float,
                       deadline: float, heading_limit: float = math.inf) -> tuple[float, float]:
@@ -278,9 +299,9 @@ class SafetyFilter:
         return steer, min(speed, cap)
 
     def _decide(self, proposed: tuple[float, float], applied: tuple[float, float], scale: float | None, timed_out: bool,
-                command: tuple[float, float] | None = None) -> Decision:
+                command: tuple[float, float] | None = None, held: bool = False) -> Decision:
         d = Decision(scale, applied, applied != proposed, scale is None, timed_out,
-                     (abs(applied[0] - proposed[0]), abs(applied[1] - proposed[1])), command)
+                     (abs(applied[0] - proposed[0]), abs(applied[1] - proposed[1])), command, held)
         self.interventions += d.intervened
         self.fallbacks += d.fallback
         self.timeouts += timed_out

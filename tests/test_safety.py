@@ -233,3 +233,41 @@ def test_a_lidar_controller_cannot_be_predicted(c_track, turbo, base):
     ftg = make_controller({"name": "ftg"}, c_track, VEHICLE, "turbo")
     with pytest.raises(ValueError, match="LiDAR"):
         SafetyFilter(c_track, VEHICLE, turbo, ftg, base)
+
+
+@pytest.fixture(scope="module")
+def circuit_450(turbo):
+    from envs.world import make_track
+    from rl_env.factory import generated_track
+
+    return make_track(generated_track("13:450"), turbo)
+
+
+# A state of a pretrained policy's zero-shot deployment on that circuit (Turbo, under the filter with hold), at the
+# RL step where every scaled proposal failed: 9.9 m/s into a corner, its steering residual holding it off the raceline.
+TOP_SPEED = {"state": CarState(18.865, -7.544782557847423, 78.07414633618933, 2.3966514850057856, 9.935445501010605,
+                               0.23634651217803831, -0.5298116026693602),
+             "proposed": (0.013040361553430557, 1.1223789006471634), "last": (-0.07188571899822617, 10.0),
+             "heading_limit": 0.4735987755982988, "base_s": 177.64658054548224, "base_steer": -0.09101827352932358}
+
+
+def test_a_car_held_off_the_raceline_at_top_speed_brakes_on_its_line(circuit_450, turbo):
+    """safety.hold: where every scaled proposal fails (each steps the steering back to the base's after one RL step,
+    which at top speed off the raceline asks for more grip than there is), the filter keeps the proposal's steering
+    and brakes, predicted over the horizon, instead of the unchecked fallback (docs/generalist.md)."""
+    base = make_controller({"name": "map"}, circuit_450, VEHICLE, "turbo")
+    c = TOP_SPEED
+
+    def decide(hold: bool):
+        sf = SafetyFilter(circuit_450, VEHICLE, turbo, base, base, budget_s=1.0, backup=(0.0, -0.5), hold=hold)
+        base._s, base._steer = c["base_s"], c["base_steer"]
+        scaled = [sf.predict(c["state"], (k * c["proposed"][0], k * c["proposed"][1]), c["last"],
+                             heading_limit=c["heading_limit"])[1] for k in sf.scales]
+        return scaled, sf.filter(c["state"], c["proposed"], c["last"], heading_limit=c["heading_limit"])
+
+    scaled, d = decide(hold=True)
+    assert not any(scaled)
+    assert d.held and not d.fallback and d.intervened
+    assert d.residual == (d.command_scale * c["proposed"][0], -0.5)
+    _, d = decide(hold=False)
+    assert d.fallback and d.residual == (0.0, -0.5)  # without it: the base's steering back in one step

@@ -26,3 +26,10 @@ heading_margin: 0.0 # rad the predicted heading error keeps inside psi_filter: t
 # 0.05 made the pretrained checkpoint's zero-shot deployments under the filter clean: C-track 55 heading-filter stops
 # in 60 laps to 0, n_bound 0 on all 14 tracks and tires (docs/generalist.md). In training it gains nothing (C-track,
 # 3 seeds: 5.0 violations a battery against 4.0, t_mu 8.82 s against 8.70 s: `safety_heading_margin`), hence 0.
+# hold: where every scaled proposal fails, try before the fallback the proposal's steering (scaled by each of scales)
+# with the backup's braking, predicted held over the horizon: braking on the car's own line. The fallback itself
+# steps the steering back to the base's, which at top speed far off the raceline asks for more grip than there is:
+# a pretrained policy holding the car 0.9 m off the raceline at 10 m/s spun there every lap (450 m circuit, Turbo:
+# 58 violations in 60 laps, capped; with hold 4, complete). On the short tracks of the same sweeps it moved 0-1
+# violations to 1-2 (docs/generalist.md), so it stays off by default.
+hold: false         # true | false
