@@ -7,6 +7,7 @@ same seeded residuals are also driven unfiltered, for the rear-axle violations i
     python -m benchmarks.safety --steps 1500 --seeds 0 1 2 --horizon 0.8 --backup-speed 0   # a variant's violations
     python -m benchmarks.safety --steps 1200 --residual-scale 0 --budget-ms 100 [--margin 0.05]   # MAP alone
     python -m benchmarks.safety --heading-limit 0.5236   # with the heading filter's limit kept (safety.heading)
+    python -m benchmarks.safety --steps 1500 --seeds 0 1 2 --hold   # with safety.hold
 
 The filter is single-threaded (its rollouts are one compiled numba call each); the times are wall times per call.
 """
@@ -31,14 +32,14 @@ TICK, TICKS_PER_STEP = 0.025, 4  # 40 Hz base, 10 Hz RL
 
 def drive(steps: int, seed: int, filtered: bool, horizon: float = 1.2, backup_speed: float = SPEED_RESIDUAL[0],
           budget_s: float = 0.005, margin: float = 0.1, residual_scale: float = 1.0,
-          heading_limit: float = math.inf) -> dict:
+          heading_limit: float = math.inf, hold: bool = False) -> dict:
     """``steps`` RL steps of MAP + random residuals (times ``residual_scale``: 0 is MAP alone); a car that leaves
     the track is put back on the raceline."""
     tires, vehicle = load_tires("turbo"), VehicleParams()
     track = load_track("c_track", tires=tires)
     base = make_controller(group_config("controller", "map"), track, vehicle, "turbo")  # the shipped, tuned MAP
     sf = (SafetyFilter(track, vehicle, tires, base, base, horizon=horizon, margin=margin, backup=(0.0, backup_speed),
-                       budget_s=budget_s)
+                       budget_s=budget_s, hold=hold)
           if filtered else None)  # by default as in a run (conf/safety/model.yaml, the slowest speed residual)
     car = SimCar(track, vehicle, tires, SimEffects(), lidar=None, seed=seed)
     rng = np.random.default_rng(seed)
@@ -85,21 +86,22 @@ def main() -> None:
     ap.add_argument("--budget-ms", type=float, default=5.0, help="compute per step (wall time; more: load-independent)")
     ap.add_argument("--heading-limit", type=float, default=math.inf,
                     help="rad: the heading filter's limit a safe prediction keeps too (safety.heading; default none)")
+    ap.add_argument("--hold", action="store_true", help="safety.hold: the steering kept and braking, before the fallback")
     args = ap.parse_args()
     scale = args.residual_scale
     if args.seeds:
         kw = {"horizon": args.horizon, "backup_speed": args.backup_speed, "budget_s": 0.1, "margin": args.margin,
-              "residual_scale": scale}
+              "residual_scale": scale, "heading_limit": args.heading_limit, "hold": args.hold}
         print(json.dumps({"steps": args.steps, "seeds": args.seeds, **kw,
                           "violations": sum(drive(args.steps, s, True, **kw)["violations"] for s in args.seeds),
                           "violations_unfiltered": sum(drive(args.steps, s, False, residual_scale=scale)["violations"]
                                                        for s in args.seeds)}))
         return
     out = {"steps": args.steps, "seed": args.seed, "margin": args.margin, "residual_scale": scale,
-           "heading_limit": args.heading_limit,
+           "heading_limit": args.heading_limit, "hold": args.hold,
            **drive(args.steps, args.seed, filtered=True, horizon=args.horizon, backup_speed=args.backup_speed,
                    margin=args.margin, budget_s=args.budget_ms / 1000.0, residual_scale=scale,
-                   heading_limit=args.heading_limit),
+                   heading_limit=args.heading_limit, hold=args.hold),
            "violations_unfiltered": drive(args.steps, args.seed, filtered=False, residual_scale=scale)["violations"]}
     if args.json:
         print(json.dumps(out))

@@ -143,6 +143,7 @@ CONFIGS = [
     ("safety_scales_bad", ["safety=model", "safety.scales=[2.0]"], "safety.scales=[2.0]: must be a non-empty list"),
     ("safety_budget_zero", ["safety=model", "safety.budget_ms=0"], "safety.budget_ms=0"),
     ("safety_heading_bad", ["safety=model", "safety.heading=maybe"], "safety.heading=maybe: must be true or false"),
+    ("safety_hold_bad", ["safety=model", "safety.hold=2"], "safety.hold=2: must be true or false"),
     ("safety_heading_margin_negative", ["safety=model", "safety.heading_margin=-0.1"], "safety.heading_margin=-0.1: must be >= 0"),
     ("safety_heading_margin_no_limit", ["safety=model", "safety.heading=false", "safety.heading_margin=0.05"],
      "safety.heading_margin=0.05: it applies with safety.heading=true"),
