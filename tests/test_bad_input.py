@@ -356,7 +356,7 @@ def test_drive_and_evaluate_refuse_bad_input_in_one_line(tmp_path, command):
     out = subprocess.run([sys.executable, "-m", command, "track=generated", "track.length=-5", f"hydra.run.dir={run_dir}"],
                          cwd=REPO, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr[-3000:]
-    assert out.stderr.strip().splitlines() == [f"{command}: track=generated (seed=0, length=-5, width=None, noise=0.02): "
+    assert out.stderr.strip().splitlines() == [f"{command}: track=generated (seed=0, length=-5, width=None, noise=0.02, width_scale=1.0): "
                                                "length must be between 20 and 2000 m, got -5"]
     assert not run_dir.exists(), "nothing ran: no run directory is left behind"
 
