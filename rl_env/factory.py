@@ -161,6 +161,8 @@ def safety_config(cfg: Mapping) -> SafetyConfig:
             raise ConfigError(f"safety.{key}={getattr(s, key)}: must be true or false")
     if s.heading_margin > 0 and not s.heading:
         raise ConfigError(f"safety.heading_margin={s.heading_margin}: it applies with safety.heading=true")
+    if s.hold and is_e2e(c):
+        raise ConfigError("safety.hold=true: it applies in residual mode (E2E's fallback is a controller, not a residual)")
     psi_min = c["rl"]["psi_filter"][0]
     if s.heading_margin >= psi_min:
         raise ConfigError(f"safety.heading_margin={s.heading_margin}: must be below the heading filter's narrowest "

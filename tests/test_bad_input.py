@@ -144,6 +144,7 @@ CONFIGS = [
     ("safety_budget_zero", ["safety=model", "safety.budget_ms=0"], "safety.budget_ms=0"),
     ("safety_heading_bad", ["safety=model", "safety.heading=maybe"], "safety.heading=maybe: must be true or false"),
     ("safety_hold_bad", ["safety=model", "safety.hold=2"], "safety.hold=2: must be true or false"),
+    ("safety_hold_e2e", ["safety=model", "safety.hold=true", "controller=none"], "safety.hold=true: it applies in residual mode"),
     ("safety_heading_margin_negative", ["safety=model", "safety.heading_margin=-0.1"], "safety.heading_margin=-0.1: must be >= 0"),
     ("safety_heading_margin_no_limit", ["safety=model", "safety.heading=false", "safety.heading_margin=0.05"],
      "safety.heading_margin=0.05: it applies with safety.heading=true"),

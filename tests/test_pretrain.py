@@ -141,6 +141,7 @@ def test_a_tiny_pretraining_run_resumes_exports_and_loads_into_an_on_board_learn
     pretrain("pretrain.env_steps=1200", "pretrain.checkpoint_every_steps=600", f"hydra.run.dir={run}")
     record = json.loads((run / "provenance.json").read_text())
     assert record["tracks"] == ["gen_s1000_57m", "gen_s1001_61m"] and record["held_out"] == ["c_track", "y_track"]
+    assert set(record["width_scales"]) == set(record["tracks"]) and all(0.7 <= w <= 1.0 for w in record["width_scales"].values())
     assert record["env_steps"] >= 1200 and record["finished"] and record["collector"] == "MultiAsyncCollector"
     assert record["randomise"]["mu_scale"] == [0.85, 1.15] and "pretrain.env_steps=1200" in record["command"]
     first = torch.load(run / "learner" / "checkpoint.pt", weights_only=False)

@@ -67,6 +67,8 @@ def provenance(cfg: dict, tracks: list[dict], counters: Counters, wall_s: float,
     trained = [t["name"] for t in tracks]
     return {"command": " ".join(["python -m pipeline.pretrain", *sys.argv[1:]]), "commit": commit(), "config": cfg,
             "tracks": trained, "held_out": [t for t in BUILTIN_TRACKS if t not in trained],
+            "width_scales": {t["name"]: t["width_scale"] for t in tracks if "width_scale" in t},  # a name alone is
+            # the circuit at scale 1 (track=generated track.seed=... track.length=... track.width_scale=...)
             "randomise": cfg["pretrain"]["randomise"], "init_from": cfg.get("init_from"),
             "env_steps": counters.env_steps, "updates": counters.updates,
             "wall_s": wall_s, "workers": cfg["pretrain"]["workers"], "collector": collector, "finished": done,
