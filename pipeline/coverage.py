@@ -18,7 +18,7 @@ import numpy as np
 
 from envs.tracks.track import Track
 from envs.world import ConfigError, make_tires, make_track
-from rl_env.domains import track_pool
+from rl_env.domains import pool_of_config
 from rl_env.factory import generated_track, group_config
 
 
@@ -51,28 +51,37 @@ def pool_of(checkpoint: Path) -> tuple[list[dict], dict]:
         raise ConfigError(f"{checkpoint}: no provenance found ({' or '.join(map(str, candidates))}); "
                           "only pipeline.pretrain checkpoints have a pool")
     cfg = json.loads(found.read_text())["config"]
-    t = cfg["pretrain"]["tracks"]
-    # spread and width_scale came later: a provenance without them was made with uniform lengths, unscaled widths
-    pool = track_pool(t["generated"], t["seed"], tuple(t["lengths"]), t["builtin"], t.get("spread", "uniform"),
-                      tuple(t.get("width_scale", (1.0, 1.0))))
-    return pool, cfg["tires"]
+    return pool_of_config(cfg["pretrain"]["tracks"]), cfg["tires"]
 
 
-def outside(s: Shape, pool: list[Shape]) -> list[str]:
+@dataclass(frozen=True)
+class PoolRange:
+    """The range of the pool's shapes."""
+    shortest: float
+    longest: float
+    tightest: float  # m, the smallest raceline radius of any circuit
+    narrowest: float
+    widest: float
+
+    @classmethod
+    def of(cls, pool: list[Shape]) -> "PoolRange":
+        return cls(min(p.length for p in pool), max(p.length for p in pool), min(p.radius_min for p in pool),
+                   min(p.width_min for p in pool), max(p.width_max for p in pool))
+
+
+def outside(s: Shape, r: PoolRange) -> list[str]:
     """Where ``s`` leaves the pool's range, one phrase each (empty: inside on every measure)."""
-    tightest = min(p.radius_min for p in pool)
-    lo_len, hi_len = min(p.length for p in pool), max(p.length for p in pool)
     notes = []
-    if s.radius_min < tightest:
-        ds = np.mean(s.kappa > 1.0 / tightest)
-        notes.append(f"raceline radius {s.radius_min:.2f} m < the pool's tightest {tightest:.2f} m "
+    if s.radius_min < r.tightest:
+        ds = np.mean(s.kappa > 1.0 / r.tightest)
+        notes.append(f"raceline radius {s.radius_min:.2f} m < the pool's tightest {r.tightest:.2f} m "
                      f"({100 * ds:.0f} % of the raceline tighter)")
-    if s.width_min < min(p.width_min for p in pool):
-        notes.append(f"width {s.width_min:.2f} m < the pool's narrowest {min(p.width_min for p in pool):.2f} m")
-    if s.width_max > max(p.width_max for p in pool):
-        notes.append(f"width {s.width_max:.2f} m > the pool's widest {max(p.width_max for p in pool):.2f} m")
-    if not lo_len <= s.length <= hi_len:
-        notes.append(f"length {s.length:.0f} m outside the pool's {lo_len:.0f}-{hi_len:.0f} m")
+    if s.width_min < r.narrowest:
+        notes.append(f"width {s.width_min:.2f} m < the pool's narrowest {r.narrowest:.2f} m")
+    if s.width_max > r.widest:
+        notes.append(f"width {s.width_max:.2f} m > the pool's widest {r.widest:.2f} m")
+    if not r.shortest <= s.length <= r.longest:
+        notes.append(f"length {s.length:.0f} m outside the pool's {r.shortest:.0f}-{r.longest:.0f} m")
     return notes
 
 
@@ -89,17 +98,16 @@ def main(argv: list[str] | None = None) -> None:
         specs += [generated_track(g) for g in args.generated]
         specs += [{**group_config("track", "custom"), "name": c.parent.name or c.stem, "centerline": str(c)} for c in args.centerline]
         tires = make_tires(tires_cfg)
-        pool = [shape(make_track(c, tires)) for c in pool_cfgs]
+        r = PoolRange.of([shape(make_track(c, tires)) for c in pool_cfgs])
         tracks = [shape(make_track(c, tires)) for c in specs]
     except (ValueError, OSError) as e:  # ConfigError is a ValueError
         ap.error(str(e))
-    print(f"pool of {args.checkpoint}: {len(pool)} tracks, {min(p.length for p in pool):.0f}-"
-          f"{max(p.length for p in pool):.0f} m, tightest raceline radius {min(p.radius_min for p in pool):.2f} m, "
-          f"width {min(p.width_min for p in pool):.2f}-{max(p.width_max for p in pool):.2f} m")
+    print(f"pool of {args.checkpoint}: {len(pool_cfgs)} tracks, {r.shortest:.0f}-{r.longest:.0f} m, "
+          f"tightest raceline radius {r.tightest:.2f} m, width {r.narrowest:.2f}-{r.widest:.2f} m")
     print("| track | length [m] | tightest raceline radius [m] | width [m] | against the pool |")
     print("|---|---|---|---|---|")
     for s in tracks:
-        verdict = "; ".join(outside(s, pool)) or "inside"
+        verdict = "; ".join(outside(s, r)) or "inside"
         print(f"| {s.name} | {s.length:.0f} | {s.radius_min:.2f} | {s.width_min:.2f}-{s.width_max:.2f} | {verdict} |")
 
 

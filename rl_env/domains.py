@@ -81,6 +81,13 @@ def track_pool(generated: int, seed: int, lengths: Range, builtin: list[str] = (
     return pool + [group_config("track", name) for name in builtin]
 
 
+def pool_of_config(tracks: Mapping[str, Any]) -> list[dict]:
+    """The pool of a ``pretrain.tracks`` config node (a run's, or a checkpoint's provenance): :func:`track_pool`.
+    A provenance written before ``spread`` and ``width_scale`` existed drew uniform lengths and unscaled widths."""
+    return track_pool(tracks["generated"], tracks["seed"], tuple(tracks["lengths"]), tracks["builtin"],
+                      tracks.get("spread", "uniform"), tuple(tracks.get("width_scale", (1.0, 1.0))))
+
+
 def sample_domain(rng: np.random.Generator, ranges: DomainRanges, tracks: list[str]) -> Domain:
     draw = {f.name: float(rng.uniform(*getattr(ranges, f.name))) for f in dataclasses.fields(ranges)}
     return Domain(track=tracks[int(rng.integers(len(tracks)))], **draw)

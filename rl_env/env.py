@@ -393,8 +393,7 @@ class RacingEnv(gym.Env):
                 self.events.write(wall_time=time.time(), sim_time=self.car.now(), env_step=self.env_steps,
                                   event="safety", psi_filter=f"{self.curricula.psi_filter:.4f}",
                                   alpha=self.curricula.alpha,
-                                  scale=("timeout" if decision.timed_out else "fallback") if decision.fallback
-                                  else f"held_{decision.command_scale:g}" if decision.held else decision.command_scale,
+                                  scale=decision.label,
                                   change_steer=f"{decision.change[0]:.4f}", change_speed=f"{decision.change[1]:.4f}")
                 if self.safety_cfg.action == "executed":
                     stored = self.normalise(self._residual)

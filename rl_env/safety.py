@@ -127,6 +127,13 @@ class Decision:
     held: bool = False  # residual mode: the steering residual scaled by command_scale and the backup's speed
     # residual, predicted held over the horizon
 
+    @property
+    def label(self) -> str | float:
+        """What events.csv's ``scale`` column says: timeout, fallback, held_<scale> or the scale."""
+        if self.fallback:
+            return "timeout" if self.timed_out else "fallback"
+        return f"held_{self.command_scale:g}" if self.held else self.command_scale
+
 
 def clearance(track: Track, margin: float, step: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
     """How far left (> 0) and right (< 0) of each raceline knot (the last repeats the first) a point on the

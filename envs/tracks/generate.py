@@ -26,6 +26,8 @@ RADIUS_MARGIN = 0.2  # m added to the tightest design radius: room for the noise
 NOISE_SIGMA = 1.0  # m, the Gaussian low-pass of the lateral noise
 NOISE_KAPPA = 0.06  # 1/m, the most curvature the noise may add (larger noise is scaled down)
 MAX_TRIES = 400
+LENGTHS = (20.0, 2000.0)  # m, the lap lengths it draws
+WIDTH_SCALES = (0.5, 1.5)  # the factors on the varying widths it takes
 
 
 def generate_centerline(seed: int, length: float, width: float | None = None, noise: float = 0.02,
@@ -35,12 +37,13 @@ def generate_centerline(seed: int, length: float, width: float | None = None, no
     ``width`` is the constant total width; None draws one that varies smoothly within 1.8-3.0 m, times
     ``width_scale`` (0.7: 1.26-2.1 m, a narrow lab track's; narrower tracks also allow tighter hairpins).
     """
-    if not 20.0 <= length <= 2000.0:
-        raise ValueError(f"length must be between 20 and 2000 m, got {length:g}")
+    if not LENGTHS[0] <= length <= LENGTHS[1]:
+        raise ValueError(f"length must be between {LENGTHS[0]:g} and {LENGTHS[1]:g} m, got {length:g}")
     if width is not None and not 1.0 <= width <= 6.0:
         raise ValueError(f"width must be a total track width between 1.0 and 6.0 m, got {width:g}")
-    if not 0.5 <= width_scale <= 1.5:
-        raise ValueError(f"width_scale must be a factor between 0.5 and 1.5, got {width_scale:g}")
+    if not WIDTH_SCALES[0] <= width_scale <= WIDTH_SCALES[1]:
+        raise ValueError(f"width_scale must be a factor between {WIDTH_SCALES[0]:g} and {WIDTH_SCALES[1]:g}, "
+                         f"got {width_scale:g}")
     if width is not None and width_scale != 1.0:
         raise ValueError(f"width_scale scales the varying widths: give it with width null, not width {width:g}")
     if not noise >= 0.0:

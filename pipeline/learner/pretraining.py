@@ -32,7 +32,7 @@ from losses.updater import SACUpdater
 from pipeline.learner.checkpoint import CHECKPOINT_NAME, load_checkpoint, read_checkpoint, save_checkpoint
 from pipeline.learner.config import LearnerConfig
 from pipeline.learner.trainer import MetricsCSV, build_learner, make_sampler
-from rl_env.domains import track_pool
+from rl_env.domains import pool_of_config
 from rl_env.factory import rl_config
 
 log = logging.getLogger("pipeline.pretrain")
@@ -113,8 +113,7 @@ def pretrain(cfg: dict, run_dir: Path, resume: bool = False) -> dict:
     writer = StreamWriter(rb, lambda: make_write_transforms(
         HDRA(steps=algo.hdra_steps, penalty=cfg["rl"]["penalty"]) if algo.hdra else None,
         n_steps=algo.n_step, gamma=lcfg.sac.gamma))
-    tracks = track_pool(p["tracks"]["generated"], p["tracks"]["seed"], tuple(p["tracks"]["lengths"]),
-                        p["tracks"]["builtin"], p["tracks"]["spread"], tuple(p["tracks"]["width_scale"]))
+    tracks = pool_of_config(p["tracks"])
     env_kwargs = [{"cfg": cfg, "tracks": tracks, "ranges": p["randomise"], "episode_s": p["episode_s"],
                    "seed": 7919 * cfg["seed"] + 104729 * i + counters.env_steps, "stream": i} for i in range(p["workers"])]
     warmup = max(lcfg.sac.warmup_frames, lcfg.sac.batch_size)

@@ -17,6 +17,7 @@ from typing import Any, Callable, Mapping
 
 from envs.sim import LidarConfig, SimEffects
 from envs.tracks import BUILTIN_TRACKS
+from envs.tracks.generate import LENGTHS, WIDTH_SCALES
 from envs.world import ConfigError, from_mapping, make_tires, make_track, make_vehicle
 from losses.config import ACTIVATIONS, UPDATE_MODES, SACConfig, cxx_compiler
 from pipeline.learner.checkpoint import check_networks
@@ -277,14 +278,15 @@ def check_pretrain(cfg: Mapping) -> None:
     number(cfg, "pretrain.tracks.seed", lambda v: v >= 0, ">= 0", integer=True)
     pair(cfg, "pretrain.tracks.lengths", "min, max m")
     lo, hi = get(cfg, "pretrain.tracks.lengths")
-    if not 20.0 <= lo <= hi <= 2000.0:
-        raise bad("pretrain.tracks.lengths", [lo, hi], "must be within [20, 2000] m")
+    if not LENGTHS[0] <= lo <= hi <= LENGTHS[1]:
+        raise bad("pretrain.tracks.lengths", [lo, hi], f"must be within [{LENGTHS[0]:g}, {LENGTHS[1]:g}] m")
     if get(cfg, "pretrain.tracks.spread") not in LENGTH_SPREADS:
         raise bad("pretrain.tracks.spread", get(cfg, "pretrain.tracks.spread"), f"must be one of {', '.join(LENGTH_SPREADS)}")
     pair(cfg, "pretrain.tracks.width_scale", "min, max factor")
     lo, hi = get(cfg, "pretrain.tracks.width_scale")
-    if not 0.5 <= lo <= hi <= 1.5:
-        raise bad("pretrain.tracks.width_scale", [lo, hi], "must be within [0.5, 1.5] (factors on the generated widths)")
+    if not WIDTH_SCALES[0] <= lo <= hi <= WIDTH_SCALES[1]:
+        raise bad("pretrain.tracks.width_scale", [lo, hi],
+                  f"must be within [{WIDTH_SCALES[0]:g}, {WIDTH_SCALES[1]:g}] (factors on the generated widths)")
     builtin = get(cfg, "pretrain.tracks.builtin")
     if not isinstance(builtin, list) or any(t not in BUILTIN_TRACKS for t in builtin):
         raise bad("pretrain.tracks.builtin", builtin, f"must be a list of built-in tracks ({', '.join(BUILTIN_TRACKS)})")
