@@ -25,7 +25,7 @@ from envs.sim import TireParams, VehicleParams
 from envs.tracks import Track
 from envs.world import ConfigError, from_mapping, make_car, make_tires, make_track, make_vehicle, plain
 from rl_env.env import Curricula, EventLog, RacingEnv, RLConfig
-from rl_env.safety import SAFETY_MODES, STORED_ACTIONS, SafetyConfig, SafetyFilter
+from rl_env.safety import LAST_RESORTS, SAFETY_MODES, STORED_ACTIONS, SafetyConfig, SafetyFilter
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 E2E_CONTROLLER = "none"  # controller=none: no base controller, end-to-end learning
@@ -163,6 +163,11 @@ def safety_config(cfg: Mapping) -> SafetyConfig:
         raise ConfigError(f"safety.heading_margin={s.heading_margin}: it applies with safety.heading=true")
     if s.hold and is_e2e(c):
         raise ConfigError("safety.hold=true: it applies in residual mode (E2E's fallback is a controller, not a residual)")
+    if s.last_resort not in LAST_RESORTS:
+        raise ConfigError(f"safety.last_resort={s.last_resort}: must be one of {', '.join(LAST_RESORTS)}")
+    if s.last_resort != "backup" and is_e2e(c):
+        raise ConfigError(f"safety.last_resort={s.last_resort}: it applies in residual mode (E2E's fallback is a "
+                          "controller, itself predicted)")
     psi_min = c["rl"]["psi_filter"][0]
     if s.heading_margin >= psi_min:
         raise ConfigError(f"safety.heading_margin={s.heading_margin}: must be below the heading filter's narrowest "
@@ -204,7 +209,8 @@ def make_safety_filter(cfg: Mapping, s: SafetyConfig, world: World, recovery: Co
                         budget_s=s.budget_ms / 1000.0, delay=s.delay,
                         rear_axle_offset=world.car.rear_axle_offset,
                         backup=(0.0, rl.speed_residual[0]) if world.controller is not None else (0.0, 0.0),
-                        clock=time.perf_counter if on_wall_clock(cfg) else time.thread_time, hold=s.hold)
+                        clock=time.perf_counter if on_wall_clock(cfg) else time.thread_time, hold=s.hold,
+                        last_resort=s.last_resort)
 
 
 def make_rl_env(cfg: Mapping, seed: int = 0, events: Path | None = None, gate=None, curricula: Curricula | None = None,

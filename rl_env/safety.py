@@ -91,6 +91,7 @@ def fallback_speed(v_x: float) -> float:
 MAX_AGE = 0.1  # s: an estimate older than this is predicted from as if it were this old (the car stops on stale odometry)
 SAFETY_MODES = ("none", "heading", "model")  # conf/safety/: no guard, the paper's heading filter, + this filter
 STORED_ACTIONS = ("executed", "proposed")
+LAST_RESORTS = ("backup", "longest")  # residual mode, where no candidate is safe: the fallback | the longest-kept one
 PREDICTION_ERRORS = (ValueError, FloatingPointError, ZeroDivisionError)  # a non-finite state or prediction
 
 
@@ -111,6 +112,8 @@ class SafetyConfig:
     heading_margin: float = 0.0  # rad the predicted heading error keeps inside that limit
     hold: bool = False  # residual mode: before the fallback, try the proposal's steering with the backup's braking,
     # held over the horizon (conf/safety/model.yaml says when it helps)
+    last_resort: str = "backup"  # residual mode, where no candidate is safe: backup (the fallback, unchecked) |
+    # longest (of the braking candidates and the fallback, the one predicted to keep the margin longest)
 
 
 @dataclass(frozen=True)
@@ -126,13 +129,16 @@ class Decision:
     command: tuple[float, float] | None = None  # E2E fallback: the fallback controller's command at this state
     held: bool = False  # residual mode: the steering residual scaled by command_scale and the backup's speed
     # residual, predicted held over the horizon
+    longest: bool = False  # no candidate was safe and this braking one (held, not the fallback) was predicted to keep
+    # the margin longest (``last_resort=longest``); ``fallback`` is then true too
 
     @property
     def label(self) -> str | float:
         """What events.csv's ``scale`` column says: timeout, fallback, held_<scale> or the scale."""
-        if self.fallback:
+        if self.fallback and not self.longest:
             return "timeout" if self.timed_out else "fallback"
-        return f"held_{self.command_scale:g}" if self.held else self.command_scale
+        name = f"held_{self.command_scale:g}" if self.held else self.command_scale
+        return f"longest_{name}" if self.longest else name
 
 
 def clearance(track: Track, margin: float, step: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
@@ -176,7 +182,7 @@ class SafetyFilter:
                  horizon: float = 1.2, margin: float = 0.1, step_s: float = 0.1, dt: float = 0.025,
                  scales: tuple[float, ...] = (1.0, 0.5, 0.25, 0.0), budget_s: float = 0.005, delay: float = 0.02,
                  rear_axle_offset: float | None = None, backup: tuple[float, float] = (0.0, 0.0),
-                 clock: Callable[[], float] = time.perf_counter, hold: bool = False):
+                 clock: Callable[[], float] = time.perf_counter, hold: bool = False, last_resort: str = "backup"):
         for c in (base, fallback):
             if c is not None and not c.uses_raceline:
                 raise ValueError(f"{type(c).__name__} drives on the LiDAR, which the safety filter cannot predict")
@@ -186,6 +192,9 @@ class SafetyFilter:
         self.base, self.fallback = base, fallback
         self.backup = (float(backup[0]), float(backup[1]))  # residual mode: the residual of the fallback (the base + it)
         self.hold = hold and base is not None  # residual mode only: E2E's fallback is a controller, not a residual
+        if last_resort not in LAST_RESORTS:
+            raise ValueError(f"last_resort={last_resort!r}: must be one of {', '.join(LAST_RESORTS)}")
+        self.longest = last_resort == "longest" and base is not None  # residual mode only, like hold
         self.p = param_vector(vehicle, tires)
         self.l_r = vehicle.l_r
         # the estimate's pose is at ``rear_axle_offset`` ahead of the rear axle (a real car's odometry frame),
@@ -257,13 +266,22 @@ class SafetyFilter:
         self.steps += 1
         proposed = (float(residual[0]), float(residual[1]))
         timed_out = False
+        kept: dict[tuple[float, float], int] = {}  # held candidates tried: ticks predicted to keep the margin
         try:
             for r, scale, held in self._candidates(proposed):
                 if self.clock() >= deadline:  # checked between rollouts: one is bounded (n_ticks) and takes ~0.1 ms
                     timed_out = True
                     break
-                if self.predict(state, r, last_command, age, heading_limit=heading_limit, backup=r if held else None)[1]:
+                rear, safe = self.predict(state, r, last_command, age, heading_limit=heading_limit,
+                                          backup=r if held else None)
+                if safe:
                     return self._decide(proposed, r, scale, False, held=held)
+                if held:
+                    kept[r] = len(rear)
+            if self.longest and not timed_out:
+                d = self._longest(state, proposed, last_command, age, deadline, heading_limit, kept)
+                if d is not None:
+                    return d
         except PREDICTION_ERRORS:  # non-finite state or prediction
             self.errors += 1
         command = None
@@ -287,6 +305,31 @@ class SafetyFilter:
                     out.append((r, k, True))
         return out
 
+    def _longest(self, state: CarState, proposed: tuple[float, float], last_command: tuple[float, float] | None,
+                 age: float, deadline: float, heading_limit: float, kept: dict[tuple[float, float], int]) -> Decision | None:
+        """``last_resort=longest``, where no candidate is safe: of the braking candidates (the proposal's steering
+        scaled by each of ``scales`` with the backup's speed residual, held over the horizon; those ``kept`` were
+        tried already) and the fallback, the one predicted to keep the margin for the most ticks, as a Decision;
+        None for the fallback (it wins ties) or without the budget to tell. Braking ones only: a proposal that also
+        speeds the car up was applied into the C-track's tightest corner on TPU tires, lap after lap."""
+        best, ticks, scale = self.backup, -1, None
+        for k in self.scales:
+            r = (k * proposed[0], self.backup[1])
+            if r == self.backup:
+                continue
+            if r not in kept:
+                if self.clock() >= deadline:
+                    return None
+                kept[r] = len(self.predict(state, r, last_command, age, heading_limit=heading_limit, backup=r)[0])
+            if kept[r] > ticks:
+                best, ticks, scale = r, kept[r], k
+        if scale is None or self.clock() >= deadline:
+            return None
+        rear, safe = self.predict(state, self.backup, last_command, age, heading_limit=heading_limit)
+        if safe or len(rear) >= ticks:
+            return None
+        return self._decide(proposed, best, scale, False, held=True, longest=True)
+
     def _e2e_fallback(self, state: CarState, last_command: tuple[float, float] | None, age: float,
                       deadline: float, heading_limit: float = math.inf) -> tuple[float, float]:
         """The E2E fallback's command: the fallback controller at its usual cap (:func:`fallback_speed`) if that
@@ -306,9 +349,9 @@ class SafetyFilter:
         return steer, min(speed, cap)
 
     def _decide(self, proposed: tuple[float, float], applied: tuple[float, float], scale: float | None, timed_out: bool,
-                command: tuple[float, float] | None = None, held: bool = False) -> Decision:
-        d = Decision(scale, applied, applied != proposed, scale is None, timed_out,
-                     (abs(applied[0] - proposed[0]), abs(applied[1] - proposed[1])), command, held)
+                command: tuple[float, float] | None = None, held: bool = False, longest: bool = False) -> Decision:
+        d = Decision(scale, applied, applied != proposed, scale is None or longest, timed_out,
+                     (abs(applied[0] - proposed[0]), abs(applied[1] - proposed[1])), command, held, longest)
         self.interventions += d.intervened
         self.fallbacks += d.fallback
         self.timeouts += timed_out

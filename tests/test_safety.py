@@ -271,3 +271,39 @@ def test_a_car_held_off_the_raceline_at_top_speed_brakes_on_its_line(circuit_450
     assert d.residual == (d.command_scale * c["proposed"][0], -0.5)
     _, d = decide(hold=False)
     assert d.fallback and d.residual == (0.0, -0.5)  # without it: the base's steering back in one step
+
+
+
+# The RL step after TOP_SPEED, where (under safety.last_resort=longest) no candidate was safe, the fallback included.
+SPINNING = {"state": CarState(18.935, -8.030671682661541, 78.53165052998767, 2.3647240276793737, 9.555500998917127,
+                              0.2853920253588227, -0.6936177150993632),
+            "proposed": (0.0034277161583304403, 1.6816250681877136), "last": (-0.096667, 8.817226676993194),
+            "heading_limit": 0.4735987755982988, "base_s": 178.35340635391842, "base_steer": -0.096667}
+
+
+def test_where_nothing_is_safe_the_braking_candidate_kept_longest_beats_the_fallback(circuit_450, turbo):
+    """safety.last_resort=longest: where no candidate is safe, the braking candidates (the proposal's steering with the
+    backup's speed residual, held) and the fallback are compared, and the one predicted to keep the margin longest
+    drives; at this state that is not the fallback, whose one-tick steering step spins the car."""
+    base = make_controller({"name": "map"}, circuit_450, VEHICLE, "turbo")
+    c = SPINNING
+    sf = SafetyFilter(circuit_450, VEHICLE, turbo, base, base, budget_s=1.0, backup=(0.0, -0.5), last_resort="longest")
+    base._s, base._steer = c["base_s"], c["base_steer"]
+
+    def kept(r, held: bool) -> tuple[int, bool]:
+        rear, safe = sf.predict(c["state"], r, c["last"], heading_limit=c["heading_limit"], backup=r if held else None)
+        return len(rear), safe
+
+    scaled = [kept((k * c["proposed"][0], k * c["proposed"][1]), False) for k in sf.scales]
+    braking = {k: kept((k * c["proposed"][0], -0.5), True) for k in sf.scales if k > 0}
+    fallback = kept((0.0, -0.5), False)
+    assert not any(safe for _, safe in scaled + list(braking.values()) + [fallback])
+    d = sf.filter(c["state"], c["proposed"], c["last"], heading_limit=c["heading_limit"])
+    assert d.fallback and d.longest and d.held and d.label == f"longest_held_{d.command_scale:g}"
+    assert d.residual == (d.command_scale * c["proposed"][0], -0.5)
+    assert braking[d.command_scale][0] == max(n for n, _ in braking.values()) > fallback[0]
+    d = SafetyFilter(circuit_450, VEHICLE, turbo, base, base, budget_s=1.0, backup=(0.0, -0.5)).filter(
+        c["state"], c["proposed"], c["last"], heading_limit=c["heading_limit"])
+    assert d.fallback and not d.longest and d.residual == (0.0, -0.5)  # the default: the fallback, unchecked
+    with pytest.raises(ValueError, match="last_resort"):
+        SafetyFilter(circuit_450, VEHICLE, turbo, base, base, last_resort="best")

@@ -33,3 +33,7 @@ heading_margin: 0.0 # rad the predicted heading error keeps inside psi_filter: t
 # 58 violations in 60 laps, capped; with hold 4, complete). On the short tracks of the same sweeps it moved 0-1
 # violations to 1-2 (docs/generalist.md), so it stays off by default.
 hold: false         # true | false
+# last_resort: what drives where no candidate (scaled or held) is predicted safe. backup: the fallback (the base with the
+# backup residual), unchecked. longest: the fallback is predicted too, and of it and the candidates the one that keeps
+# the margin for the most ticks is applied (ties: the fallback) -- a checked fallback, residual mode only.
+last_resort: backup # backup | longest
