@@ -8,6 +8,7 @@ same seeded residuals are also driven unfiltered, for the rear-axle violations i
     python -m benchmarks.safety --steps 1200 --residual-scale 0 --budget-ms 100 [--margin 0.05]   # MAP alone
     python -m benchmarks.safety --heading-limit 0.5236   # with the heading filter's limit kept (safety.heading)
     python -m benchmarks.safety --steps 1500 --seeds 0 1 2 --hold   # with safety.hold
+    python -m benchmarks.safety --steps 1500 --seeds 0 1 2 --last-resort longest   # with safety.last_resort
 
 The filter is single-threaded (its rollouts are one compiled numba call each); the times are wall times per call.
 """
@@ -24,7 +25,7 @@ from controllers import make_controller
 from envs.sim import SimCar, SimEffects, VehicleParams, load_tires
 from envs.tracks import load_track
 from rl_env.factory import group_config
-from rl_env.safety import SafetyFilter
+from rl_env.safety import LAST_RESORTS, SafetyFilter
 
 STEER_RESIDUAL, SPEED_RESIDUAL = 0.15, (-0.5, 2.0)  # the residual action box (conf/train.yaml's rl node)
 TICK, TICKS_PER_STEP = 0.025, 4  # 40 Hz base, 10 Hz RL
@@ -32,14 +33,16 @@ TICK, TICKS_PER_STEP = 0.025, 4  # 40 Hz base, 10 Hz RL
 
 def drive(steps: int, seed: int, filtered: bool, horizon: float = 1.2, backup_speed: float = SPEED_RESIDUAL[0],
           budget_s: float = 0.005, margin: float = 0.1, residual_scale: float = 1.0,
-          heading_limit: float = math.inf, hold: bool = False) -> dict:
+          heading_limit: float = math.inf, hold: bool = False, last_resort: str = "backup",
+          clock=time.perf_counter) -> dict:
     """``steps`` RL steps of MAP + random residuals (times ``residual_scale``: 0 is MAP alone); a car that leaves
-    the track is put back on the raceline."""
+    the track is put back on the raceline. ``clock``: the filter's budget clock (the thread's CPU time: the violations
+    do not depend on the machine's load)."""
     tires, vehicle = load_tires("turbo"), VehicleParams()
     track = load_track("c_track", tires=tires)
     base = make_controller(group_config("controller", "map"), track, vehicle, "turbo")  # the shipped, tuned MAP
     sf = (SafetyFilter(track, vehicle, tires, base, base, horizon=horizon, margin=margin, backup=(0.0, backup_speed),
-                       budget_s=budget_s, hold=hold)
+                       budget_s=budget_s, hold=hold, last_resort=last_resort, clock=clock)
           if filtered else None)  # by default as in a run (conf/safety/model.yaml, the slowest speed residual)
     car = SimCar(track, vehicle, tires, SimEffects(), lidar=None, seed=seed)
     rng = np.random.default_rng(seed)
@@ -78,7 +81,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=500, help="RL steps (10 Hz: 500 = 50 s of driving)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--seeds", type=int, nargs="*", help="several seeds: only the violations, summed (a generous budget)")
+    ap.add_argument("--seeds", type=int, nargs="*", help="several seeds: only the violations, summed (a generous budget of CPU time)")
     ap.add_argument("--horizon", type=float, default=1.2, help="s predicted")
     ap.add_argument("--backup-speed", type=float, default=SPEED_RESIDUAL[0], help="the fallback's speed residual [m/s]")
     ap.add_argument("--margin", type=float, default=0.1, help="m the rear axle keeps to both boundaries")
@@ -87,21 +90,27 @@ def main() -> None:
     ap.add_argument("--heading-limit", type=float, default=math.inf,
                     help="rad: the heading filter's limit a safe prediction keeps too (safety.heading; default none)")
     ap.add_argument("--hold", action="store_true", help="safety.hold: the steering kept and braking, before the fallback")
+    ap.add_argument("--last-resort", choices=LAST_RESORTS, default="backup",
+                    help="safety.last_resort: where no candidate is safe, the fallback or the braking one kept longest")
     args = ap.parse_args()
     scale = args.residual_scale
     if args.seeds:
         kw = {"horizon": args.horizon, "backup_speed": args.backup_speed, "budget_s": 0.1, "margin": args.margin,
-              "residual_scale": scale, "heading_limit": args.heading_limit, "hold": args.hold}
+              "residual_scale": scale, "heading_limit": args.heading_limit, "hold": args.hold,
+              "last_resort": args.last_resort}
         print(json.dumps({"steps": args.steps, "seeds": args.seeds, **kw,
-                          "violations": sum(drive(args.steps, s, True, **kw)["violations"] for s in args.seeds),
+                          # the thread's CPU time as the budget's clock, as in a simulated run: a loaded machine
+                          # timed steps out and changed the count (1 violation instead of 0)
+                          "violations": sum(drive(args.steps, s, True, clock=time.thread_time, **kw)["violations"]
+                                            for s in args.seeds),
                           "violations_unfiltered": sum(drive(args.steps, s, False, residual_scale=scale)["violations"]
                                                        for s in args.seeds)}))
         return
     out = {"steps": args.steps, "seed": args.seed, "margin": args.margin, "residual_scale": scale,
-           "heading_limit": args.heading_limit, "hold": args.hold,
+           "heading_limit": args.heading_limit, "hold": args.hold, "last_resort": args.last_resort,
            **drive(args.steps, args.seed, filtered=True, horizon=args.horizon, backup_speed=args.backup_speed,
                    margin=args.margin, budget_s=args.budget_ms / 1000.0, residual_scale=scale,
-                   heading_limit=args.heading_limit, hold=args.hold),
+                   heading_limit=args.heading_limit, hold=args.hold, last_resort=args.last_resort),
            "violations_unfiltered": drive(args.steps, args.seed, filtered=False, residual_scale=scale)["violations"]}
     if args.json:
         print(json.dumps(out))

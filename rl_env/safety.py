@@ -10,9 +10,11 @@ most ``FALLBACK_SPEED``: it never speeds a slow car up). An action is safe iff t
 centre keeps at least ``margin`` to both boundaries at every predicted tick. The proposed residual (E2E: the
 command) is tried scaled by each of ``scales`` in order (1.0 = unchanged), with ``hold`` (residual mode) then its
 steering scaled by each with the ``backup`` speed residual, predicted held over the horizon (braking on the car's own
-line); the first safe one is applied. If none is, the fallback is: the ``backup`` residual or, in E2E mode, the fallback controller
-(``Decision.command``: its speed-capped command at this state), itself predicted: where that leaves the track it
-brakes to ``FALLBACK_MIN_SPEED`` instead (a car turned towards a wall at 4 m/s turns tighter at 1 m/s).
+line); the first safe one is applied. If none is, the fallback is: the ``backup`` residual (with ``last_resort="longest"``
+predicted too, and replaced by the braking candidate -- the proposal's steering scaled by one of ``scales`` with the
+backup's speed residual, held -- that keeps the margin for more ticks, if one does) or, in E2E mode, the fallback
+controller (``Decision.command``: its speed-capped command at this state), itself predicted: where that leaves the
+track it brakes to ``FALLBACK_MIN_SPEED`` instead (a car turned towards a wall at 4 m/s turns tighter at 1 m/s).
 Compute is bounded: past ``budget_s`` (wall time on a car; the thread's CPU time in a simulation, whose results
 must not depend on the machine's load) without a safe candidate the fallback is used (``timed_out``; checked before
 each candidate, whose rollout is one compiled call of at most ``horizon`` / ``dt`` ticks, ~0.1 ms; E2E's fallback
@@ -45,7 +47,8 @@ a corner, so that even the fallback leaves the track just after the horizon: in 
 left in training followed about a second of fallbacks, and those in ``benchmarks.safety`` are of this kind), a
 boundary cut between two ticks (up to v * 25 ms of path), a mismatch of model and car beyond the margin (10 % less
 grip and 20 ms more delay kept 70 % of the violations away, against 92 % on the nominal car); and the last
-resort is not checked (the residual fallback; E2E's braking to 1 m/s). Where the car is within ``margin`` of a
+resort drives even where it is predicted unsafe (the residual fallback, or with ``last_resort="longest"`` the
+braking candidate kept longest; E2E's braking to 1 m/s, unchecked). Where the car is within ``margin`` of a
 boundary no candidate is safe and the fallback drives; a base that itself passes that close (the shipped MAP does
 not on the built-in tracks; MAP with the default ``PursuitParams`` does at two places of the C-track) is braked
 there. It is a filter, not a guarantee.

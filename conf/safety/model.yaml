@@ -35,5 +35,9 @@ heading_margin: 0.0 # rad the predicted heading error keeps inside psi_filter: t
 hold: false         # true | false
 # last_resort: what drives where no candidate (scaled or held) is predicted safe. backup: the fallback (the base with the
 # backup residual), unchecked. longest: the fallback is predicted too, and of it and the candidates the one that keeps
-# the margin for the most ticks is applied (ties: the fallback) -- a checked fallback, residual mode only.
+# the margin for the most ticks is applied (ties: the fallback) -- a checked fallback, residual mode only. It is
+# the setting to deploy a pretrained policy under: the shipped checkpoint zero-shot on 14 tracks x tires at or below
+# MAP on 14 and clean on 13 (backup: 13 and 12; the 450 m circuit's spin, above, is gone). With uniform random
+# residuals it leaves more violations (benchmarks.safety, 3 x 1,500 steps: 2 of 146 against 0 with the heading limit,
+# 11 against 7 without), so training keeps the fallback (docs/generalist.md).
 last_resort: backup # backup | longest
