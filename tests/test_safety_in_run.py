@@ -138,6 +138,18 @@ def test_evaluate_sets_the_deployments_filter_from_the_command_line():
         with_safety_settings(default_config(), {"heading_margin": 0.05})
 
 
+def test_the_zero_shot_deployment_arm_sets_a_checked_fallback_and_a_wider_heading_margin():
+    """conf/zero_shot/pretrained_filter_longest_margin.yaml: the setting docs/generalist.md deploys a pretrained policy
+    under reaches the deployment's filter (a residual MAP run trained with the heading filter)."""
+    trained = default_config(["deploy_cfg.safety=model"])
+    arm = {**group_config("safety", "model"), "heading_margin": 0.1, "last_resort": "longest"}
+    settings = safety_settings(arm, ["+zero_shot=pretrained_filter_longest_margin"])
+    assert settings == {"heading_margin": 0.1, "last_resort": "longest"}
+    env = make_rl_env(with_safety_settings(trained, settings), seed=0)
+    assert env.safety.longest and env.safety_cfg.heading_margin == 0.1
+    assert not make_rl_env(deployment_safety(trained), seed=0).safety.longest  # model.yaml default: the fallback, unchecked
+
+
 def test_a_resumed_events_file_keeps_its_columns(tmp_path):
     path = tmp_path / "events.csv"
     path.write_text("wall_time,sim_time,env_step,event,lap_time,clean,max_speed,psi_filter,alpha\n")

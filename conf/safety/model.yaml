@@ -23,8 +23,10 @@ penalty: 2.0        # subtracted from the reward of a non-terminal step the filt
 heading: true       # true | false
 heading_margin: 0.0 # rad the predicted heading error keeps inside psi_filter: the prediction and the heading filter's
 # measurement (from the noisy estimate) differ by a few hundredths, so a prediction at the limit can still be stopped.
-# 0.05 made the pretrained checkpoint's zero-shot deployments under the filter clean: C-track 55 heading-filter stops
-# in 60 laps to 0, n_bound 0 on all 14 tracks and tires (docs/generalist.md). In training it gains nothing (C-track,
+# 0.05 made the old pretrained checkpoint's (39a60fd) zero-shot deployments under the filter clean: C-track 55 heading-filter stops
+# in 60 laps to 0, n_bound 0 on all 14 tracks and tires (docs/generalist.md); for the checkpoint shipped since,
+# 0.1 with last_resort=longest (conf/zero_shot/pretrained_filter_longest_margin.yaml): clean and at or below MAP on
+# all 14, three deployment seeds. In training it gains nothing (C-track,
 # 3 seeds: 5.0 violations a battery against 4.0, t_mu 8.82 s against 8.70 s: `safety_heading_margin`), hence 0.
 # hold: where every scaled proposal fails, try before the fallback the proposal's steering (scaled by each of scales)
 # with the backup's braking, predicted held over the horizon: braking on the car's own line. The fallback itself
