@@ -137,7 +137,7 @@ class Decision:
 
     @property
     def label(self) -> str | float:
-        """What events.csv's ``scale`` column says: timeout, fallback, held_<scale> or the scale."""
+        """What events.csv's ``scale`` column says: timeout, fallback, held_<scale>, longest_held_<scale> or the scale."""
         if self.fallback and not self.longest:
             return "timeout" if self.timed_out else "fallback"
         name = f"held_{self.command_scale:g}" if self.held else self.command_scale
@@ -282,7 +282,7 @@ class SafetyFilter:
                 if held:
                     kept[r] = len(rear)
             if self.longest and not timed_out:
-                d = self._longest(state, proposed, last_command, age, deadline, heading_limit, kept)
+                d, timed_out = self._longest(state, proposed, last_command, age, deadline, heading_limit, kept)
                 if d is not None:
                     return d
         except PREDICTION_ERRORS:  # non-finite state or prediction
@@ -309,12 +309,14 @@ class SafetyFilter:
         return out
 
     def _longest(self, state: CarState, proposed: tuple[float, float], last_command: tuple[float, float] | None,
-                 age: float, deadline: float, heading_limit: float, kept: dict[tuple[float, float], int]) -> Decision | None:
+                 age: float, deadline: float, heading_limit: float,
+                 kept: dict[tuple[float, float], int]) -> tuple[Decision | None, bool]:
         """``last_resort=longest``, where no candidate is safe: of the braking candidates (the proposal's steering
         scaled by each of ``scales`` with the backup's speed residual, held over the horizon; those ``kept`` were
-        tried already) and the fallback, the one predicted to keep the margin for the most ticks, as a Decision;
-        None for the fallback (it wins ties) or without the budget to tell. Braking ones only: a proposal that also
-        speeds the car up was applied into the C-track's tightest corner on TPU tires, lap after lap."""
+        tried already) and the fallback, the one predicted to keep the margin for the most ticks, as a Decision
+        (None for the fallback: it wins ties), and whether the budget ran out first (then the fallback drives).
+        Braking ones only: a proposal that also speeds the car up was applied into the C-track's tightest corner on
+        TPU tires, lap after lap."""
         best, ticks, scale = self.backup, -1, None
         for k in self.scales:
             r = (k * proposed[0], self.backup[1])
@@ -322,16 +324,18 @@ class SafetyFilter:
                 continue
             if r not in kept:
                 if self.clock() >= deadline:
-                    return None
+                    return None, True
                 kept[r] = len(self.predict(state, r, last_command, age, heading_limit=heading_limit, backup=r)[0])
             if kept[r] > ticks:
                 best, ticks, scale = r, kept[r], k
-        if scale is None or self.clock() >= deadline:
-            return None
+        if scale is None:
+            return None, False
+        if self.clock() >= deadline:
+            return None, True
         rear, safe = self.predict(state, self.backup, last_command, age, heading_limit=heading_limit)
         if safe or len(rear) >= ticks:
-            return None
-        return self._decide(proposed, best, scale, False, held=True, longest=True)
+            return None, False
+        return self._decide(proposed, best, scale, False, held=True, longest=True), False
 
     def _e2e_fallback(self, state: CarState, last_command: tuple[float, float] | None, age: float,
                       deadline: float, heading_limit: float = math.inf) -> tuple[float, float]:

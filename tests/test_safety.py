@@ -307,3 +307,17 @@ def test_where_nothing_is_safe_the_braking_candidate_kept_longest_beats_the_fall
     assert d.fallback and not d.longest and d.residual == (0.0, -0.5)  # the default: the fallback, unchecked
     with pytest.raises(ValueError, match="last_resort"):
         SafetyFilter(circuit_450, VEHICLE, turbo, base, base, last_resort="best")
+
+
+def test_the_budget_running_out_while_comparing_the_last_resorts_is_a_timeout(circuit_450, turbo):
+    """last_resort=longest's extra rollouts count against the budget: past it the fallback drives, counted as a timeout."""
+    base = make_controller({"name": "map"}, circuit_450, VEHICLE, "turbo")
+    c, calls = SPINNING, iter(range(1000))
+    # one clock reading for the deadline and one before each rollout: the four scaled candidates and the first
+    # braking one fit in the budget, the second braking one does not
+    sf = SafetyFilter(circuit_450, VEHICLE, turbo, base, base, budget_s=5.5, backup=(0.0, -0.5), last_resort="longest",
+                      clock=lambda: float(next(calls)))
+    base._s, base._steer = c["base_s"], c["base_steer"]
+    d = sf.filter(c["state"], c["proposed"], c["last"], heading_limit=c["heading_limit"])
+    assert d.timed_out and d.fallback and not d.longest and d.residual == (0.0, -0.5) and d.label == "timeout"
+    assert sf.timeouts == 1
