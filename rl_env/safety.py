@@ -302,10 +302,17 @@ class SafetyFilter:
         phase of each of them), and spun (gen_s13_450m: docs/generalist.md)."""
         out = [((k * proposed[0], k * proposed[1]), k, False) for k in self.scales]
         if self.hold:
-            for k in self.scales:
-                r = (k * proposed[0], self.backup[1])
-                if r != self.backup:  # the backup itself is the fallback, applied unchecked
-                    out.append((r, k, True))
+            out += [(r, k, True) for r, k in self._braking(proposed)]
+        return out
+
+    def _braking(self, proposed: tuple[float, float]) -> list[tuple[tuple[float, float], float]]:
+        """(residual, scale) of the braking candidates, held over the horizon: the proposal's steering scaled by each
+        of ``scales`` with the backup's speed residual; not the backup itself (the fallback)."""
+        out = []
+        for k in self.scales:
+            r = (k * proposed[0], self.backup[1])
+            if r != self.backup:
+                out.append((r, k))
         return out
 
     def _longest(self, state: CarState, proposed: tuple[float, float], last_command: tuple[float, float] | None,
@@ -318,10 +325,7 @@ class SafetyFilter:
         Braking ones only: a proposal that also speeds the car up was applied into the C-track's tightest corner on
         TPU tires, lap after lap."""
         best, ticks, scale = self.backup, -1, None
-        for k in self.scales:
-            r = (k * proposed[0], self.backup[1])
-            if r == self.backup:
-                continue
+        for r, k in self._braking(proposed):
             if r not in kept:
                 if self.clock() >= deadline:
                     return None, True
