@@ -52,14 +52,15 @@ def make_track(cfg: Mapping, tires: TireParams) -> Track:
         raise ConfigError(f"track.raceline_speeds={speeds}: must be one of {', '.join(RACELINE_SPEEDS)} "
                           "(replan: the raceline file's speed profile for the tires; file: its own speeds)")
     centerline = c.get("centerline")
-    if "length" in c:  # track=generated: the circuit of (seed, length, width, noise, width_scale)
-        scale = c.get("width_scale", 1.0)  # absent from the track configs of runs made before it existed
+    if "length" in c:  # track=generated: the circuit of (seed, length, width, noise, width_scale, corners)
+        # width_scale and corners are absent from the track configs of runs made before they existed
+        scale, corners = c.get("width_scale", 1.0), c.get("corners", "standard")
         try:
             centerline = generate_centerline(int(c["seed"]), float(c["length"]), c["width"], float(c["noise"]),
-                                             float(scale))
+                                             float(scale), corners)
         except (TypeError, ValueError) as e:
             raise ConfigError(f"track=generated (seed={c['seed']}, length={c['length']}, width={c['width']}, "
-                              f"noise={c['noise']}, width_scale={scale}): {e}") from None
+                              f"noise={c['noise']}, width_scale={scale}, corners={corners}): {e}") from None
     return load_track(c["name"], centerline=centerline, raceline=c.get("raceline"), tires=tires,
                       raceline_margin=c.get("raceline_margin", 0.3), planning_margin=c.get("planning_margin", 0.85),
                       raceline_speeds=speeds)

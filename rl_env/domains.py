@@ -68,24 +68,26 @@ LENGTH_SPREADS = ("uniform", "log")  # pretrain.tracks.spread: how the pool's ci
 
 
 def track_pool(generated: int, seed: int, lengths: Range, builtin: list[str] = (), spread: str = "uniform",
-               width_scale: Range = (1.0, 1.0)) -> list[dict]:
+               width_scale: Range = (1.0, 1.0), corners: str = "standard") -> list[dict]:
     """The track configs of pretraining: ``generated`` circuits (seeds ``seed``, ``seed + 1``, ..., lengths
     drawn from ``lengths`` with ``seed``: uniformly, or log-uniformly, as many 30-60 m lab tracks as 250-500 m
-    circuits; a factor on their widths drawn uniformly from ``width_scale``) and the built-in tracks named in
-    ``builtin``."""
+    circuits; a factor on their widths drawn uniformly from ``width_scale``; the generator's corner rule
+    ``corners``) and the built-in tracks named in ``builtin``."""
     rng = np.random.default_rng(seed)
     metres = np.exp(rng.uniform(*np.log(lengths), generated)) if spread == "log" else rng.uniform(*lengths, generated)
     scales = rng.uniform(*width_scale, generated)  # drawn after the lengths: a pool's lengths do not depend on it
-    pool = [generated_track(f"{seed + i}:{int(round(m))}", round(float(w), 3))
+    pool = [generated_track(f"{seed + i}:{int(round(m))}", round(float(w), 3), corners)
             for i, (m, w) in enumerate(zip(metres, scales))]
     return pool + [group_config("track", name) for name in builtin]
 
 
 def pool_of_config(tracks: Mapping[str, Any]) -> list[dict]:
     """The pool of a ``pretrain.tracks`` config node (a run's, or a checkpoint's provenance): :func:`track_pool`.
-    A provenance written before ``spread`` and ``width_scale`` existed drew uniform lengths and unscaled widths."""
+    A provenance written before ``spread``, ``width_scale`` and ``corners`` existed drew uniform lengths, unscaled
+    widths and standard corners."""
     return track_pool(tracks["generated"], tracks["seed"], tuple(tracks["lengths"]), tracks["builtin"],
-                      tracks.get("spread", "uniform"), tuple(tracks.get("width_scale", (1.0, 1.0))))
+                      tracks.get("spread", "uniform"), tuple(tracks.get("width_scale", (1.0, 1.0))),
+                      tracks.get("corners", "standard"))
 
 
 def sample_domain(rng: np.random.Generator, ranges: DomainRanges, tracks: list[str]) -> Domain:

@@ -44,9 +44,10 @@ def group_config(group: str, name: str) -> dict:
     return OmegaConf.to_container(OmegaConf.load(path), resolve=True)  # type: ignore[return-value]
 
 
-def generated_track(spec: str, width_scale: float = 1.0) -> dict:
+def generated_track(spec: str, width_scale: float = 1.0, corners: str = "standard") -> dict:
     """The track config of the generated circuit ``"SEED:LENGTH"``, as ``track=generated track.seed=SEED
-    track.length=LENGTH track.width_scale=...`` composes it (its name from ``conf/track/generated.yaml``)."""
+    track.length=LENGTH track.width_scale=... track.corners=...`` composes it (its name from
+    ``conf/track/generated.yaml``)."""
     seed, _, length = spec.partition(":")
     try:
         seed_n, length_m = int(seed), float(length)
@@ -54,7 +55,9 @@ def generated_track(spec: str, width_scale: float = 1.0) -> dict:
         raise ValueError(f"{spec!r}: expected SEED:LENGTH, e.g. 11:250") from None
     node = OmegaConf.load(CONF_DIR / "track" / "generated.yaml")
     node.seed, node.length = seed_n, int(length_m) if length_m.is_integer() else length_m
-    node.width_scale = width_scale
+    node.width_scale, node.corners = width_scale, corners
+    if corners != "standard":  # another circuit of the same seed and length: its own name in pools and tables
+        node.name = f"{OmegaConf.to_container(node, resolve=True)['name']}_{corners}"
     return OmegaConf.to_container(node, resolve=True)  # type: ignore[return-value]
 
 

@@ -45,3 +45,14 @@ def test_base_controllers_drive_clean_laps_on_unseen_circuits(name, spec, mu_sca
         # (MAP, 22:150: 1 of 10 simulator seeds, and which one depends on the machine's floating point).
         # What the protocol needs: at most one lap lost to it, and clean laps after it (the car recovers).
         assert sum(v > 0 for v in violations) <= 1 and violations[-1] == 0, violations
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("spec", ["24:40", "25:60"])
+def test_map_drives_clean_laps_on_tight_cornered_circuits(spec):
+    """corners=tight (pretrain.tracks.corners): the pretraining's base controller holds on lab-track corners."""
+    track = make_track(generated_track(spec, width_scale=0.75, corners="tight"), TURBO)
+    ctrl = make_controller(group_config("controller", "map"), track, VEH, "turbo")
+    car = SimCar(track, VEH, TURBO, SimEffects(), seed=0)
+    trace = drive(car, ctrl, track, until=lambda laps: len(laps) >= 4, max_time=4 * track.length)
+    assert [lap.violations for lap in trace.laps if not lap.standing_start] == [0, 0, 0]

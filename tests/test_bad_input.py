@@ -169,6 +169,7 @@ CONFIGS = [
      "centreline file not found: /does/not/exist.csv"),
     ("generated_length_negative", ["track=generated", "track.length=-5"], "length must be between 20 and 2000 m, got -5"),
     ("generated_width_too_wide", ["track=generated", "track.width=9"], "width must be a total track width between 1.0 and 6.0 m"),
+    ("generated_corners_unknown", ["track=generated", "track.corners=sharp"], "corners must be one of standard, tight, got 'sharp'"),
     ("tires_file_does_not_exist", ["tires.file=/does/not/tires.yaml"], "tire parameter file not found: /does/not/tires.yaml"),
     ("tires_mu_negative", ["tires.mu=-1"], "tires config: mu=-1 must be > 0"),
     ("vehicle_mass_negative", ["env.vehicle.m=-1"], "env.vehicle.m=-1: must be > 0"),
@@ -361,8 +362,8 @@ def test_drive_and_evaluate_refuse_bad_input_in_one_line(tmp_path, command):
     out = subprocess.run([sys.executable, "-m", command, "track=generated", "track.length=-5", f"hydra.run.dir={run_dir}"],
                          cwd=REPO, capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr[-3000:]
-    assert out.stderr.strip().splitlines() == [f"{command}: track=generated (seed=0, length=-5, width=None, noise=0.02, width_scale=1.0): "
-                                               "length must be between 20 and 2000 m, got -5"]
+    assert out.stderr.strip().splitlines() == [f"{command}: track=generated (seed=0, length=-5, width=None, noise=0.02, "
+                                               "width_scale=1.0, corners=standard): length must be between 20 and 2000 m, got -5"]
     assert not run_dir.exists(), "nothing ran: no run directory is left behind"
 
 

@@ -103,6 +103,22 @@ def test_a_pool_draws_narrow_circuits_without_changing_its_lengths():
     assert {t["width_scale"] for t in plain_} == {1.0}
 
 
+def test_a_tight_cornered_pool_is_other_circuits_of_the_same_lengths_and_its_provenance_rebuilds_it():
+    """pretrain.tracks.corners=tight: the same seeds and lengths under the lab-track corner rule, named apart from
+    the standard circuits; a checkpoint's provenance (its config) rebuilds the pool it trained on."""
+    from rl_env.domains import pool_of_config
+
+    tight = track_pool(6, 1000, (30.0, 500.0), spread="log", corners="tight")
+    plain_ = track_pool(6, 1000, (30.0, 500.0), spread="log")
+    assert [t["length"] for t in tight] == [t["length"] for t in plain_]
+    assert [t["name"] for t in tight] == [t["name"] + "_tight" for t in plain_]
+    assert {t["corners"] for t in tight} == {"tight"} and {t["corners"] for t in plain_} == {"standard"}
+    config = {"generated": 6, "seed": 1000, "lengths": [30, 500], "builtin": [], "spread": "log",
+              "width_scale": [1.0, 1.0], "corners": "tight"}
+    assert pool_of_config(config) == tight
+    assert pool_of_config({k: v for k, v in config.items() if k != "corners"}) == plain_  # a provenance before it
+
+
 def test_a_ray_address_without_ray_is_one_line_with_the_install_command(monkeypatch):
     from collectors.parallel import make_parallel_collector
 
@@ -119,6 +135,7 @@ def test_a_ray_address_without_ray_is_one_line_with_the_install_command(monkeypa
     (["pretrain.workers=0"], "pretrain.workers=0: must be >= 1"),
     (["pretrain.tracks.spread=even"], "pretrain.tracks.spread=even: must be one of uniform, log"),
     (["pretrain.tracks.width_scale=[0.3,1.0]"], "pretrain.tracks.width_scale=[0.3, 1.0]: must be within [0.5, 1.5]"),
+    (["pretrain.tracks.corners=sharp"], "pretrain.tracks.corners=sharp: must be one of standard, tight"),
 ])
 def test_bad_pretrain_config_is_one_line(overrides, message):
     from pipeline.runs.validate import validate_pretrain_config

@@ -71,11 +71,39 @@ def test_width_scale_narrows_the_same_circuit_and_stays_drivable(seed, length):
     assert first_crossing(left, right, False)[0] < 0
 
 
+@pytest.mark.parametrize("length", [30.0, 45.0, 80.0, 250.0])
+def test_tight_corners_turn_like_a_lab_track_and_stay_drivable(length):
+    """corners=tight: hairpins and S-bends near a lab track's (the C-track: 1.14 m of centreline radius at 0.75 m
+    of half-width), every point still turning outside its own inner boundary; the standard rule is untouched."""
+    tight = [generate_centerline(seed, length, width_scale=0.8, corners="tight") for seed in range(4)]
+    standard = [generate_centerline(seed, length, width_scale=0.8) for seed in range(4)]
+    for table in tight:
+        xy = table[:, :2]
+        steps = np.hypot(*np.diff(np.vstack([xy, xy[:1]]), axis=0).T)
+        assert steps.sum() == pytest.approx(length, rel=0.05)
+        curve = ClosedCurve(xy, spacing=0.1)
+        radius = 1.0 / np.abs(curve.curvature(curve.s_knots[:-1]))
+        half = np.interp(curve.s_knots[:-1], np.concatenate([[0.0], np.cumsum(steps)[:-1]]),
+                         np.maximum(table[:, 2], table[:, 3]))
+        assert np.all(radius >= half + 0.15)  # the rule's 0.2 m at the table's points; the spline between them
+        left, right = boundaries(table)
+        assert first_crossing(left, left, True)[0] < 0 and first_crossing(right, right, True)[0] < 0
+        assert first_crossing(left, right, False)[0] < 0
+
+    def tightest(table):
+        curve = ClosedCurve(table[:, :2], spacing=0.1)
+        return 1.0 / np.abs(curve.curvature(curve.s_knots[:-1])).max()
+    assert np.median([tightest(t) for t in tight]) < 0.85 * np.median([tightest(t) for t in standard])
+    assert np.array_equal(generate_centerline(0, length, corners="standard"), circuit(0, length))
+
+
 def test_width_scale_out_of_range_is_one_clear_error():
     with pytest.raises(ValueError, match="width_scale must be a factor between 0.5 and 1.5, got 0.2"):
         generate_centerline(0, 60.0, width_scale=0.2)
     with pytest.raises(ValueError, match="give it with width null"):
         generate_centerline(0, 60.0, width=2.0, width_scale=0.8)
+    with pytest.raises(ValueError, match="corners must be one of standard, tight, got 'sharp'"):
+        generate_centerline(0, 60.0, corners="sharp")
 
 
 @pytest.mark.parametrize("seed, length", [(0, 30.0), (1, 60.0), (1, 250.0), (5, 450.0)])

@@ -6,6 +6,7 @@ seed: 0
 length: 250             # m, 30-500 (lab tracks to 1:10 F1 circuits)
 width: null             # m, total width; null: varying 1.8-3.0 m along the track
 width_scale: 1.0        # factor on the varying widths, 0.5-1.5 (0.7: 1.26-2.1 m, a narrow lab track)
+corners: standard       # the rule of its tightest turns (envs/tracks/generate.py CORNERS): standard | tight (a lab track's)
 noise: 0.02             # m, lateral noise of the centreline, as from a SLAM map
 centerline: null        # generated
 raceline: null          # null: generated for the tires; or a raceline file planned on this circuit

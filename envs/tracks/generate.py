@@ -5,12 +5,13 @@ corners, fast sweepers, chicanes = two opposite arcs), each followed by a straig
 are scaled so that the heading turns once (+2 pi, counter-clockwise), and the straights' lengths close
 the loop and meet the length (bounded linear least squares). Curvature steps are smoothed (clothoid-like
 entries); a candidate that comes closer than its width + 1 m to another part of itself, or turns tighter
-than half-width + 0.5 m, is redrawn from the same seeded RNG. Widths vary smoothly; low-pass lateral noise
-imitates a centreline from a SLAM map. ``python -m envs.tracks.generate --seed 3 --length 150 --out DIR``.
+than its corner rule allows (``CORNERS``), is redrawn from the same seeded RNG. Widths vary smoothly; low-pass
+lateral noise imitates a centreline from a SLAM map. ``python -m envs.tracks.generate --seed 3 --length 150 --out DIR``.
 """
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +22,7 @@ from scipy.spatial import cKDTree
 from envs.tracks.io import write_centerline
 
 SPACING = 0.2  # m between centreline points
-WALL_GAP = 1.0  # m between the walls of neighbouring parts of the track; half of it is kept inside the tightest turn
+WALL_GAP = 1.0  # m between the walls of neighbouring parts of the track (half of it inside the turns of CORNERS["standard"])
 RADIUS_MARGIN = 0.2  # m added to the tightest design radius: room for the noise
 NOISE_SIGMA = 1.0  # m, the Gaussian low-pass of the lateral noise
 NOISE_KAPPA = 0.06  # 1/m, the most curvature the noise may add (larger noise is scaled down)
@@ -30,12 +31,37 @@ LENGTHS = (20.0, 2000.0)  # m, the lap lengths it draws
 WIDTH_SCALES = (0.5, 1.5)  # the factors on the varying widths it takes
 
 
+@dataclass(frozen=True)
+class CornerRule:
+    """How tight a circuit may turn. Hairpins have ``hairpin_30`` m of radius on a 30 m circuit (growing as
+    length^0.33); the design's radii keep ``inner_gap`` + RADIUS_MARGIN inside the lap's widest (``design_half``
+    "max") or mean ("mean") half-width; every point's radius is at least its own half-width + ``inner_gap``.
+    A chicane's two arcs turn ``chicane_deg`` each, at ``chicane_r`` times the hairpin radius."""
+
+    hairpin_30: float
+    inner_gap: float
+    design_half: str
+    chicane_deg: tuple[float, float]
+    chicane_r: tuple[float, float]
+
+
+# A named rule, not free numbers: a circuit is (seed, length, width, noise, width_scale, corners), and a rule's
+# numbers never change, so that every pool and every run's track stays the circuit it was (a new rule is a new name).
+CORNERS = {
+    "standard": CornerRule(1.5, 0.5 * WALL_GAP, "max", (30.0, 60.0), (1.2, 2.5)),  # every circuit until 2026-12-22
+    # a lab track's corners: the C-track's raceline turns 115-121 degrees each way in an S at 1.2-1.4 m of radius,
+    # its centreline at 1.14 m where the half-width is 0.75 m (0.39 m inside)
+    "tight": CornerRule(1.0, 0.2, "mean", (90.0, 125.0), (0.9, 1.3)),
+}
+
+
 def generate_centerline(seed: int, length: float, width: float | None = None, noise: float = 0.02,
-                        width_scale: float = 1.0) -> np.ndarray:
+                        width_scale: float = 1.0, corners: str = "standard") -> np.ndarray:
     """(N, 4) centreline x, y, w_right, w_left (closed, last point not repeated) of a random circuit.
 
     ``width`` is the constant total width; None draws one that varies smoothly within 1.8-3.0 m, times
     ``width_scale`` (0.7: 1.26-2.1 m, a narrow lab track's; narrower tracks also allow tighter hairpins).
+    ``corners`` names the rule of its tightest turns (``CORNERS``).
     """
     if not LENGTHS[0] <= length <= LENGTHS[1]:
         raise ValueError(f"length must be between {LENGTHS[0]:g} and {LENGTHS[1]:g} m, got {length:g}")
@@ -48,16 +74,21 @@ def generate_centerline(seed: int, length: float, width: float | None = None, no
         raise ValueError(f"width_scale scales the varying widths: give it with width null, not width {width:g}")
     if not noise >= 0.0:
         raise ValueError(f"noise must be >= 0 m, got {noise:g}")
+    if corners not in CORNERS:
+        raise ValueError(f"corners must be one of {', '.join(CORNERS)}, got {corners!r}")
+    rule = CORNERS[corners]
     rng = np.random.default_rng(seed)
     n = max(int(round(length / SPACING)), 16)
     for _ in range(MAX_TRIES):
         wr, wl = _widths(rng, n, length, width, width_scale)
-        segments = _design(rng, length, float(np.maximum(wr, wl).max()) + 0.5 * WALL_GAP + RADIUS_MARGIN)
+        half = np.maximum(wr, wl)
+        floor = float(half.max() if rule.design_half == "max" else half.mean()) + rule.inner_gap + RADIUS_MARGIN
+        segments = _design(rng, length, floor, rule)
         if segments is None:
             continue
         xy = _render(*segments, n)
         table = np.column_stack([xy + _slam_noise(rng, n, length / n, noise)[:, None] * _normals(xy), wr, wl])
-        if _acceptable(table):
+        if _acceptable(table, rule.inner_gap):
             return table
     widths = "varying widths" if width is None else f"width {width:g} m"
     raise ValueError(f"no valid circuit for seed {seed}, length {length:g} m, {widths} in {MAX_TRIES} tries (too short for this width?)")
@@ -88,9 +119,10 @@ def _widths(rng: np.random.Generator, n: int, length: float, width: float | None
     return total * split, total * (1.0 - split)
 
 
-def _design(rng: np.random.Generator, length: float, r_min: float) -> tuple[np.ndarray, np.ndarray, float] | None:
+def _design(rng: np.random.Generator, length: float, r_min: float,
+            rule: CornerRule) -> tuple[np.ndarray, np.ndarray, float] | None:
     """Segment curvatures and lengths (the main straight first) and the start's arc length, or None to redraw."""
-    r_hp = max(r_min, 1.5 * (length / 30.0) ** 0.33 * rng.uniform(1.0, 1.15))  # hairpins: 1.5 m (30 m) to 4 m (450 m)
+    r_hp = max(r_min, rule.hairpin_30 * (length / 30.0) ** 0.33 * rng.uniform(1.0, 1.15))  # standard: 1.5 m (30 m) to 4 m (450 m)
     n_corners = int(rng.integers(3, 6)) + int(2 * np.log2(max(length / 30.0, 1.0)))
     kinds = rng.choice(4, size=n_corners, p=[0.25, 0.35, 0.2, 0.2])  # hairpin, corner, sweeper, chicane
     kinds[rng.integers(n_corners)] = 0
@@ -105,7 +137,7 @@ def _design(rng: np.random.Generator, length: float, r_min: float) -> tuple[np.n
             r = max(r_hp * rng.uniform(2.5, 5.0), length * rng.uniform(0.03, 0.08))
             corners.append([(1.0 / r, np.radians(rng.uniform(25.0, 80.0)) * r)])
         else:
-            a, r, sign = np.radians(rng.uniform(30.0, 60.0)), r_hp * rng.uniform(1.2, 2.5), rng.choice([-1.0, 1.0])
+            a, r, sign = np.radians(rng.uniform(*rule.chicane_deg)), r_hp * rng.uniform(*rule.chicane_r), rng.choice([-1.0, 1.0])
             corners.append([(sign / r, a * r), (0.0, rng.uniform(0.0, 0.5) * r), (-sign / r, a * r)])
     # right-handers until the net turn is near one revolution, then scale every arc to exactly 2 pi
     net = sum(k * ln for c in corners for k, ln in c)
@@ -176,10 +208,10 @@ def _curvature(xy: np.ndarray) -> np.ndarray:
     return 2.0 * (a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]) / (np.hypot(*a.T) * np.hypot(*b.T) * np.hypot(*(a + b).T))
 
 
-def _acceptable(table: np.ndarray) -> bool:
-    """Radius >= half-width + 0.5 m everywhere; parts of the track that are not neighbours along it keep WALL_GAP."""
+def _acceptable(table: np.ndarray, inner_gap: float) -> bool:
+    """Radius >= half-width + ``inner_gap`` everywhere; parts of the track that are not neighbours along it keep WALL_GAP."""
     xy, half = table[:, :2], np.maximum(table[:, 2], table[:, 3])
-    if np.any(np.abs(_curvature(xy)) * (half + 0.5 * WALL_GAP) >= 1.0):
+    if np.any(np.abs(_curvature(xy)) * (half + inner_gap) >= 1.0):
         return False
     n = len(xy)
     i, j = cKDTree(xy).query_pairs(2.0 * half.max() + WALL_GAP, output_type="ndarray").T
@@ -196,10 +228,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--width", type=float, default=None, help="constant total width [m], 1-6 (default: varying 1.8-3.0)")
     ap.add_argument("--width-scale", type=float, default=1.0, help="factor on the varying widths, 0.5-1.5")
     ap.add_argument("--noise", type=float, default=0.02, help="std of the smooth lateral noise [m]")
+    ap.add_argument("--corners", choices=list(CORNERS), default="standard", help="the rule of its tightest turns")
     ap.add_argument("--out", type=Path, required=True, help="folder for centerline.csv and preview.png")
     args = ap.parse_args(argv)
     try:
-        table = generate_centerline(args.seed, args.length, args.width, args.noise, args.width_scale)
+        table = generate_centerline(args.seed, args.length, args.width, args.noise, args.width_scale, args.corners)
     except ValueError as e:
         ap.error(str(e))
     args.out.mkdir(parents=True, exist_ok=True)

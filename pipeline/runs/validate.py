@@ -17,7 +17,7 @@ from typing import Any, Callable, Mapping
 
 from envs.sim import LidarConfig, SimEffects
 from envs.tracks import BUILTIN_TRACKS
-from envs.tracks.generate import LENGTHS, WIDTH_SCALES
+from envs.tracks.generate import CORNERS, LENGTHS, WIDTH_SCALES
 from envs.world import ConfigError, from_mapping, make_tires, make_track, make_vehicle
 from losses.config import ACTIVATIONS, UPDATE_MODES, SACConfig, cxx_compiler
 from pipeline.learner.checkpoint import check_networks
@@ -287,6 +287,8 @@ def check_pretrain(cfg: Mapping) -> None:
     if not WIDTH_SCALES[0] <= lo <= hi <= WIDTH_SCALES[1]:
         raise bad("pretrain.tracks.width_scale", [lo, hi],
                   f"must be within [{WIDTH_SCALES[0]:g}, {WIDTH_SCALES[1]:g}] (factors on the generated widths)")
+    if get(cfg, "pretrain.tracks.corners") not in CORNERS:
+        raise bad("pretrain.tracks.corners", get(cfg, "pretrain.tracks.corners"), f"must be one of {', '.join(CORNERS)}")
     builtin = get(cfg, "pretrain.tracks.builtin")
     if not isinstance(builtin, list) or any(t not in BUILTIN_TRACKS for t in builtin):
         raise bad("pretrain.tracks.builtin", builtin, f"must be a list of built-in tracks ({', '.join(BUILTIN_TRACKS)})")
