@@ -95,7 +95,9 @@ def test_the_policy_is_deployed_at_the_minutes_of_driving_asked_for(tmp_path):
     assert json.loads((tmp_path / "deploy_0.4min" / "summary.json").read_text())["n_laps"] == snap["n_laps"] >= 1
     early = torch.load(tmp_path / "learner" / "policy_0.4min.pt", weights_only=False)
     final = torch.load(tmp_path / "learner" / "checkpoint.pt", weights_only=False)
-    assert 0 < early["updates"] < final["counters"]["updates"]  # an earlier policy than the final one ...
+    # an earlier policy than the final one ... (possibly still the initial one: recoveries add driving time without
+    # waiting for the trainer, so on a loaded machine 0.4 min can pass before the trainer's first update)
+    assert 0 <= early["updates"] < final["counters"]["updates"]
     assert early["actor"].keys() == final["actor"].keys()
     assert any(not torch.equal(early["actor"][k], final["actor"][k]) for k in early["actor"])  # ... with its own weights
     assert early["curricula"]["driven_s"] <= snap["driven_s"]  # deployed with the curricula it had then

@@ -62,10 +62,12 @@ def commit() -> str | None:
     return head.strip() + ("+dirty" if dirty.strip() else "")
 
 
-def provenance(cfg: dict, tracks: list[dict], counters: Counters, wall_s: float, collector: str, done: bool) -> dict:
-    """What made a pretrained checkpoint: command, commit, config, tracks, ranges, env steps, wall time."""
+def provenance(cfg: dict, tracks: list[dict], counters: Counters, wall_s: float, collector: str, done: bool,
+               source: str | None) -> dict:
+    """What made a pretrained checkpoint: command, commit (``source``, the code's when this run or resume started),
+    config, tracks, ranges, env steps, wall time."""
     trained = [t["name"] for t in tracks]
-    return {"command": " ".join(["python -m pipeline.pretrain", *sys.argv[1:]]), "commit": commit(), "config": cfg,
+    return {"command": " ".join(["python -m pipeline.pretrain", *sys.argv[1:]]), "commit": source, "config": cfg,
             "tracks": trained, "held_out": [t for t in BUILTIN_TRACKS if t not in trained],
             "width_scales": {t["name"]: t["width_scale"] for t in tracks if "width_scale" in t},  # a name alone is
             # the circuit at scale 1 (track=generated track.seed=... track.length=... track.width_scale=...)
@@ -89,6 +91,7 @@ def pretrain(cfg: dict, run_dir: Path, resume: bool = False) -> dict:
     """Pretrain until ``pretrain.env_steps`` env steps or ``pretrain.max_wall_min`` of wall time (in all, over
     resumes); returns the provenance record."""
     p = cfg["pretrain"]
+    source = commit()  # the code that runs: an edit of the checkout during the hour of pretraining is not it
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)  # as the on-board trainer: Adam's denormals (pipeline.learner.trainer)
     torch.manual_seed(cfg["seed"])
@@ -132,7 +135,7 @@ def pretrain(cfg: dict, run_dir: Path, resume: bool = False) -> dict:
     done = False
 
     def record() -> dict:
-        return provenance(cfg, tracks, counters, wall_before + time.monotonic() - t0, kind, done)
+        return provenance(cfg, tracks, counters, wall_before + time.monotonic() - t0, kind, done, source)
 
     def checkpoint() -> None:
         save_checkpoint(ckpt, actor, loss, updater, counters, lcfg.to_dict())
