@@ -124,8 +124,10 @@ def test_init_from_starts_a_fresh_run_from_a_checkpoints_networks(tmp_path):
     buffer_len = json.loads((second / "learner" / "summary.json").read_text())["buffer_len"]
     # counters and buffer fresh: this run's steps only (restored counters would add the first run's)
     assert 30 < buffer_len <= new["counters"]["env_steps"] < saved["counters"]["env_steps"] + buffer_len
-    steps = [s["step"] for s in new["optimizer"]["optimizers"][0]["state"].values()]
-    assert float(steps[0]) == new["counters"]["updates"]  # a fresh optimizer: only this run's updates
+    steps = [float(s["step"]) for s in new["optimizer"]["optimizers"][0]["state"].values()]
+    updates = new["counters"]["updates"]
+    # a fresh optimizer: only this run's updates (none, with no state, where a loaded machine's trainer started late)
+    assert steps[:1] == ([float(updates)] if updates else [])
     # the trained policy deployed zero-shot elsewhere: pipeline.evaluate policy=<run dir>
     out = subprocess.run([sys.executable, "-m", "pipeline.evaluate", f"policy={first}", "track=y_track", "tires=tpu",
                           "clean_laps=1", "max_laps=2", "deploy_safety=none", f"hydra.run.dir={tmp_path / 'eval'}"],
