@@ -57,7 +57,7 @@ def generated_track(spec: str, width_scale: float = 1.0, corners: str = "standar
     node.seed, node.length = seed_n, int(length_m) if length_m.is_integer() else length_m
     node.width_scale, node.corners = width_scale, corners
     if corners != "standard":  # another circuit of the same seed and length: its own name in pools and tables
-        node.name = f"{OmegaConf.to_container(node, resolve=True)['name']}_{corners}"
+        node.name = f"{node.name}_{corners}"  # attribute access resolves the name's interpolation
     return OmegaConf.to_container(node, resolve=True)  # type: ignore[return-value]
 
 
