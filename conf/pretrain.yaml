@@ -22,7 +22,8 @@ pretrain:
     lengths: [30, 500]    # m, drawn per circuit
     spread: log           # log: log-uniform, as many short lab tracks as long circuits; or uniform (docs/generalist.md)
     width_scale: [0.7, 1.0]  # factor on each circuit's widths, drawn uniformly: down to a narrow lab track's 1.3 m
-    corners: standard     # the generator's rule of the tightest turns: standard | tight (a lab track's; envs/tracks/generate.py)
+    corners: standard     # the generator's rule of the tightest turns: standard | tight (a lab track's; envs/tracks/generate.py),
+                          # or a list, e.g. [standard, tight]: the generated circuits under each rule (twice the pool)
     builtin: []           # built-in tracks to train on too; none by default: c_track and y_track are held out
   randomise:              # uniform per episode; factors on the config's nominal car (rl_env/domains.py)
     mu_scale: [0.85, 1.15]

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -67,17 +67,23 @@ class Domain:
 LENGTH_SPREADS = ("uniform", "log")  # pretrain.tracks.spread: how the pool's circuit lengths are drawn
 
 
+def corner_rules(corners: str | Sequence[str]) -> list:
+    """``pretrain.tracks.corners`` as a list of rules: one rule, or a list of them (a pool of each)."""
+    return list(corners) if isinstance(corners, Sequence) and not isinstance(corners, str) else [corners]
+
+
 def track_pool(generated: int, seed: int, lengths: Range, builtin: list[str] = (), spread: str = "uniform",
-               width_scale: Range = (1.0, 1.0), corners: str = "standard") -> list[dict]:
+               width_scale: Range = (1.0, 1.0), corners: str | Sequence[str] = "standard") -> list[dict]:
     """The track configs of pretraining: ``generated`` circuits (seeds ``seed``, ``seed + 1``, ..., lengths
     drawn from ``lengths`` with ``seed``: uniformly, or log-uniformly, as many 30-60 m lab tracks as 250-500 m
     circuits; a factor on their widths drawn uniformly from ``width_scale``; the generator's corner rule
-    ``corners``) and the built-in tracks named in ``builtin``."""
+    ``corners``) and the built-in tracks named in ``builtin``. A list of rules gives those circuits under each
+    rule in turn (the pool of one rule, then the next), so a mixed pool holds every single-rule pool whole."""
     rng = np.random.default_rng(seed)
     metres = np.exp(rng.uniform(*np.log(lengths), generated)) if spread == "log" else rng.uniform(*lengths, generated)
     scales = rng.uniform(*width_scale, generated)  # drawn after the lengths: a pool's lengths do not depend on it
-    pool = [generated_track(f"{seed + i}:{int(round(m))}", round(float(w), 3), corners)
-            for i, (m, w) in enumerate(zip(metres, scales))]
+    pool = [generated_track(f"{seed + i}:{int(round(m))}", round(float(w), 3), rule)
+            for rule in corner_rules(corners) for i, (m, w) in enumerate(zip(metres, scales))]
     return pool + [group_config("track", name) for name in builtin]
 
 

@@ -7,6 +7,7 @@ import json
 import subprocess
 import sys
 from functools import cache
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +22,8 @@ from pipeline.runs.runner import learner_config
 from pipeline.runs.validate import check_init_from
 from rl_env.domains import DomainRandomisedEnv, DomainRanges, track_pool
 from rl_env.factory import default_config
+
+ROOT = Path(__file__).resolve().parents[1]
 
 SMALL = ["pretrain.tracks.generated=2", "pretrain.tracks.lengths=[40,80]", "sac.buffer_size=20000"]
 
@@ -119,6 +122,20 @@ def test_a_tight_cornered_pool_is_other_circuits_of_the_same_lengths_and_its_pro
     assert pool_of_config({k: v for k, v in config.items() if k != "corners"}) == plain_  # a provenance before it
 
 
+def test_a_pool_of_both_corner_rules_holds_each_rules_pool_whole_and_its_provenance_rebuilds_it():
+    """pretrain.tracks.corners=[standard,tight]: the standard pool (the shipped checkpoint's) and its tight twin,
+    so a mixed checkpoint trains on every circuit the standard one did; a provenance's list rebuilds it."""
+    from rl_env.domains import pool_of_config
+
+    mixed = track_pool(4, 1000, (30.0, 500.0), spread="log", corners=["standard", "tight"])
+    assert mixed == track_pool(4, 1000, (30.0, 500.0), spread="log") + track_pool(4, 1000, (30.0, 500.0), spread="log",
+                                                                                   corners="tight")
+    assert len({t["name"] for t in mixed}) == 8
+    config = {"generated": 4, "seed": 1000, "lengths": [30, 500], "builtin": [], "spread": "log",
+              "width_scale": [1.0, 1.0], "corners": ["standard", "tight"]}
+    assert pool_of_config(config) == mixed
+
+
 def test_a_ray_address_without_ray_is_one_line_with_the_install_command(monkeypatch):
     from collectors.parallel import make_parallel_collector
 
@@ -136,6 +153,9 @@ def test_a_ray_address_without_ray_is_one_line_with_the_install_command(monkeypa
     (["pretrain.tracks.spread=even"], "pretrain.tracks.spread=even: must be one of uniform, log"),
     (["pretrain.tracks.width_scale=[0.3,1.0]"], "pretrain.tracks.width_scale=[0.3, 1.0]: must be within [0.5, 1.5]"),
     (["pretrain.tracks.corners=sharp"], "pretrain.tracks.corners=sharp: must be one of standard, tight"),
+    (["pretrain.tracks.corners=[standard,sharp]"], "pretrain.tracks.corners=[standard, sharp]: must be one of standard"),
+    (["pretrain.tracks.corners=[tight,tight]"], "or a list of distinct ones"),
+    (["pretrain.tracks.corners=[]"], "pretrain.tracks.corners=[]: must be one of standard, tight, or a list"),
 ])
 def test_bad_pretrain_config_is_one_line(overrides, message):
     from pipeline.runs.validate import validate_pretrain_config
@@ -193,6 +213,21 @@ def test_a_tiny_pretraining_run_resumes_exports_and_loads_into_an_on_board_learn
                           "max_laps=2", f"hydra.run.dir={tmp_path / 'eval'}"], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert json.loads((tmp_path / "eval" / "summary.json").read_text())["n_laps"] >= 1
+
+
+@pytest.mark.parametrize("shipped", sorted(p.name for p in (ROOT / "pretrained").glob("*.pt")))
+def test_a_shipped_checkpoint_loads_as_init_from_on_a_fresh_clone_and_its_provenance_rebuilds_its_pool(shipped):
+    """pretrained/*.pt: what ``pipeline.train init_from=pretrained/<it>`` loads (the default networks fit), and a
+    provenance whose config rebuilds the very circuits it names (so ``pipeline.coverage`` reports its real pool)."""
+    from rl_env.domains import pool_of_config
+
+    path = ROOT / "pretrained" / shipped
+    board = default_config([f"init_from={path}"])
+    check_init_from(board)
+    actor, loss, _ = build_learner(learner_config(board))
+    load_checkpoint(path, actor=actor, loss=loss)
+    record = json.loads(path.with_suffix(".provenance.json").read_text())
+    assert [t["name"] for t in pool_of_config(record["config"]["pretrain"]["tracks"])] == record["tracks"]
 
 
 @pytest.mark.slow

@@ -22,7 +22,7 @@ from envs.world import ConfigError, from_mapping, make_tires, make_track, make_v
 from losses.config import ACTIVATIONS, UPDATE_MODES, SACConfig, cxx_compiler
 from pipeline.learner.checkpoint import check_networks
 from pipeline.learner.config import AlgoConfig, LearnerConfig
-from rl_env.domains import LENGTH_SPREADS, DomainRanges
+from rl_env.domains import LENGTH_SPREADS, DomainRanges, corner_rules
 from rl_env.factory import (
     E2E_CONTROLLER,
     check_filterable,
@@ -287,8 +287,11 @@ def check_pretrain(cfg: Mapping) -> None:
     if not WIDTH_SCALES[0] <= lo <= hi <= WIDTH_SCALES[1]:
         raise bad("pretrain.tracks.width_scale", [lo, hi],
                   f"must be within [{WIDTH_SCALES[0]:g}, {WIDTH_SCALES[1]:g}] (factors on the generated widths)")
-    if get(cfg, "pretrain.tracks.corners") not in CORNERS:
-        raise bad("pretrain.tracks.corners", get(cfg, "pretrain.tracks.corners"), f"must be one of {', '.join(CORNERS)}")
+    corners = get(cfg, "pretrain.tracks.corners")
+    rules = corner_rules(corners)
+    if not rules or any(not isinstance(r, str) or r not in CORNERS for r in rules) or len(set(rules)) < len(rules):
+        raise bad("pretrain.tracks.corners", corners,
+                  f"must be one of {', '.join(CORNERS)}, or a list of distinct ones")
     builtin = get(cfg, "pretrain.tracks.builtin")
     if not isinstance(builtin, list) or any(t not in BUILTIN_TRACKS for t in builtin):
         raise bad("pretrain.tracks.builtin", builtin, f"must be a list of built-in tracks ({', '.join(BUILTIN_TRACKS)})")
