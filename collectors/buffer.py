@@ -27,6 +27,7 @@
 """
 from __future__ import annotations
 
+import pickle
 from pathlib import Path
 from typing import Callable
 
@@ -286,3 +287,67 @@ def recover_buffer(rb: ReplayBuffer, scratch_dir: Path | str) -> tuple[int, int]
     rb._writer._cursor = kept % storage.max_size  # a wrapped buffer (full) goes on from row 0
     rb._writer._write_count = kept
     return kept, dropped
+
+
+# Prior data: transitions of a pretraining mixed into the first on-board batches (RLPD's symmetric sampling,
+# Ball et al. 2023, with a share that falls to zero). By hand: TorchRL's replay buffers sample one storage at a time.
+PRIOR_HALF = ("observation", ("next", "observation"))  # stored in float16: half the file, 3 digits of metres and m/s
+
+
+def save_prior(rb: ReplayBuffer, path: Path | str, rows: int, provenance: dict, seed: int = 0) -> int:
+    """Write a uniform sample of ``rows`` of the buffer's transitions (all if it holds fewer) as ``path``: the
+    tensors :class:`PriorMixSampler` draws (:data:`TRAIN_KEYS`) and the ``provenance`` of the run they are from."""
+    if not _ensure_attached(rb):
+        raise RuntimeError("save_prior: the buffer holds no data")
+    st, n = rb.storage._storage, len(rb.storage)
+    idx = torch.randperm(n, generator=torch.Generator().manual_seed(seed))[:rows].sort().values
+    data = {}
+    for key in TRAIN_KEYS:
+        t = st.get(key, None)
+        t = torch.ones(len(idx), dtype=torch.int64) if t is None else t[idx].clone()  # 1-step data: k = 1
+        data["/".join((key,) if isinstance(key, str) else key)] = t.half() if key in PRIOR_HALF else t
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"transitions": data, "provenance": provenance}, path)
+    return len(idx)
+
+
+class PriorError(ValueError):
+    """A prior-data file that cannot be used by this run (one line)."""
+
+
+def load_prior(path: Path | str, obs_dim: int) -> list[torch.Tensor]:
+    """The tensors of :data:`TRAIN_KEYS` of a :func:`save_prior` file, in float32 where the buffer has it."""
+    try:
+        data = torch.load(path, weights_only=True)["transitions"]
+        tensors = [data["/".join((k,) if isinstance(k, str) else k)] for k in TRAIN_KEYS]
+    except (OSError, RuntimeError, KeyError, TypeError, EOFError, pickle.UnpicklingError) as e:
+        first = (str(e).splitlines() or [""])[0][:120]
+        raise PriorError(f"{path}: not a prior-data file of pipeline.pretrain ({type(e).__name__}: {first})") from None
+    if tensors[0].shape[-1] != obs_dim:
+        raise PriorError(f"{path}: observations of {tensors[0].shape[-1]} values, this run's have {obs_dim}")
+    return [t.float() if k in PRIOR_HALF else t for t, k in zip(tensors, TRAIN_KEYS)]
+
+
+class PriorMixSampler:
+    """Batches of which a share comes from prior data, the rest from the buffer (``online``, a
+    :class:`UniformBatchSampler`): ``fraction`` of the batch at update 0, falling linearly to none at update
+    ``updates``; ``done``: the updates the run has made already (a resumed run goes on with the schedule)."""
+
+    def __init__(self, online: UniformBatchSampler, prior: list[torch.Tensor], fraction: float, updates: int,
+                 done: int = 0, generator: torch.Generator | None = None):
+        self.online, self.prior, self.fraction, self.updates = online, prior, float(fraction), int(updates)
+        self.done, self.generator = int(done), generator
+
+    def prior_rows(self) -> int:
+        """Rows of the next batch drawn from the prior data."""
+        left = max(1.0 - self.done / self.updates, 0.0) if self.updates > 0 else 0.0
+        return round(self.online.batch_size * self.fraction * left)
+
+    def __call__(self) -> list[torch.Tensor]:
+        k = self.prior_rows()
+        self.done += 1
+        batch = self.online()
+        if k == 0:
+            return batch
+        idx = torch.randint(len(self.prior[0]), (k,), generator=self.generator)
+        return [torch.cat([p[idx], b[k:]]) for p, b in zip(self.prior, batch)]

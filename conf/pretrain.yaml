@@ -10,12 +10,15 @@ pretrain:
   env_steps: 1000000      # RL steps in all (at 10 Hz: ~28 h of driving)
   max_wall_min: null      # or stop after this many minutes of wall time (over resumes), whichever comes first
   utd: 0.5                # updates per env step: the simulator gives far more data than the learner can use
+                          # (0: collect only: with init_from and export, the prior data of a checkpoint)
   workers: 2              # collector processes, each its own simulator
   frames_per_batch: 200   # per worker and batch: the learner updates and publishes weights after each batch
   episode_s: 60.0         # s of driving after which an episode ends and the next one draws a new domain
   checkpoint_every_steps: 50000
   export: null            # a path (e.g. pretrained/map_turbo.pt): the final networks without the optimizer,
                           # with <path without .pt>.provenance.json
+  export_prior: 8192      # and a uniform sample of this many of the buffer's transitions as <path without .pt>.prior.pt
+                          # (~4 MB: an on-board run's prior.data; 0: none)
   tracks:
     generated: 24         # generated circuits (envs/tracks/generate.py), seeds seed, seed + 1, ...
     seed: 1000            # far from the generated circuits the experiments evaluate on (seeds 11-13, 0-10)

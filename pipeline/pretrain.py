@@ -6,6 +6,7 @@
     python -m pipeline.pretrain resume=pretrained/runs/<run dir> [pretrain.env_steps=...]   # go on
     python -m pipeline.pretrain init_from=pretrained/map_turbo.pt tires=<yours> pretrain.max_wall_min=20   # from a checkpoint
     python -m pipeline.train init_from=<run dir>/learner/checkpoint.pt    # fine-tune on board from it
+    python -m pipeline.train init_from=pretrained/map_turbo_mixed.pt prior.data=pretrained/map_turbo_mixed.prior.pt
     python -m pipeline.evaluate policy=<run dir> track=y_track            # deploy it zero-shot
 
 ``conf/pretrain.yaml`` composes ``conf/train.yaml`` (the nominal car, tires, base controller, rl, sac,
@@ -27,7 +28,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from envs.world import ConfigError
-from pipeline.learner.pretraining import pretrain
+from pipeline.learner.pretraining import pretrain, prior_path
 from pipeline.runs.errors import INPUT_ERRORS, input_error, remove_unused_run_dir
 from pipeline.runs.validate import validate_pretrain_config
 from pipeline.train import start_processes_as_a_plain_run
@@ -38,7 +39,7 @@ log = logging.getLogger("pipeline.pretrain")
 def open_pretraining(cfg: DictConfig, run_dir: Path) -> tuple[Path, dict, bool]:
     """The run directory, its plain config and whether it resumes: a fresh run saves its config; ``resume=<dir>``
     goes on with that run's config, to the command line's ``pretrain.env_steps`` and ``max_wall_min``, exported
-    to its ``pretrain.export``."""
+    to its ``pretrain.export`` (with ``pretrain.export_prior`` transitions beside it)."""
     if not cfg.resume:
         plain = OmegaConf.to_container(cfg, resolve=True)
         validate_pretrain_config(plain)
@@ -50,6 +51,7 @@ def open_pretraining(cfg: DictConfig, run_dir: Path) -> tuple[Path, dict, bool]:
     saved = OmegaConf.to_container(OmegaConf.load(resumed / "config.yaml"), resolve=True)
     saved["pretrain"]["env_steps"] = cfg.pretrain.env_steps
     saved["pretrain"]["export"] = cfg.pretrain.export
+    saved["pretrain"]["export_prior"] = cfg.pretrain.export_prior
     saved["pretrain"]["max_wall_min"] = cfg.pretrain.max_wall_min
     validate_pretrain_config(saved)
     return resumed, saved, True
@@ -70,8 +72,9 @@ def main(cfg: DictConfig) -> None:
         input_error(e, "pipeline.pretrain")
     print(f"pretrained: {record['env_steps']} env steps, {record['updates']} updates on {len(record['tracks'])} tracks, "
           f"{record['wall_s'] / 60:.1f} min wall ({record['collector']}, {record['workers']} workers)")
-    print(f"checkpoint: {run_dir / 'learner' / 'checkpoint.pt'}" + (f"; exported to {plain['pretrain']['export']}"
-                                                                   if plain["pretrain"]["export"] else ""))
+    export = plain["pretrain"]["export"]
+    print(f"checkpoint: {run_dir / 'learner' / 'checkpoint.pt'}" + (f"; exported to {export}" if export else "")
+          + (f", prior data to {prior_path(Path(export))}" if export and plain["pretrain"]["export_prior"] else ""))
 
 
 if __name__ == "__main__":

@@ -89,6 +89,8 @@ def main(cfg: DictConfig) -> None:
         if not cfg.resume:  # a resumed run takes its saved config (pipeline.runs.runner.open_run)
             if isinstance(cfg.init_from, str):  # the saved config names the file wherever the run goes on
                 cfg.init_from = str(Path(cfg.init_from).absolute())
+            if isinstance(cfg.prior.data, str):
+                cfg.prior.data = str(Path(cfg.prior.data).absolute())
             validate_train_config(OmegaConf.to_container(cfg, resolve=True))
         from pipeline.runs.runner import open_run, run
 

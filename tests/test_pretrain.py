@@ -14,14 +14,14 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from collectors.buffer import StreamWriter, make_replay_buffer, make_write_transforms
+from collectors.buffer import StreamWriter, load_prior, make_replay_buffer, make_write_transforms
 from envs.world import ConfigError, make_tires
 from pipeline.learner.checkpoint import load_checkpoint
 from pipeline.learner.trainer import build_learner
 from pipeline.runs.runner import learner_config
 from pipeline.runs.validate import check_init_from
 from rl_env.domains import DomainRandomisedEnv, DomainRanges, track_pool
-from rl_env.factory import default_config
+from rl_env.factory import default_config, rl_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -190,6 +190,10 @@ def test_a_tiny_pretraining_run_resumes_exports_and_loads_into_an_on_board_learn
     assert state["counters"]["env_steps"] >= 1800 and state["counters"]["updates"] > first["counters"]["updates"]
     assert "optimizer" not in state and state["provenance"]["env_steps"] == state["counters"]["env_steps"]
     assert json.loads(exported.with_suffix(".provenance.json").read_text())["tracks"] == record["tracks"]
+    prior = load_prior(exported.with_suffix(".prior.pt"), obs_dim=rl_config(default_config()).obs_size)
+    assert state["counters"]["env_steps"] - 2 * 2 * 13 <= len(prior[0]) <= state["counters"]["env_steps"]  # all of
+    # a buffer under pretrain.export_prior rows (but what each worker's n-step and HDRA windows held at the end of
+    # the first run and of the resumed one: up to 12 + 1 each)
     learner = json.loads((run / "provenance.json").read_text())
     assert learner["wall_s"] > record["wall_s"]  # the resumed run's wall time adds to the first's
     # an on-board run's learner starts from it as init_from= loads it (the train config's networks, the trainer's
@@ -202,9 +206,9 @@ def test_a_tiny_pretraining_run_resumes_exports_and_loads_into_an_on_board_learn
         assert torch.equal(value, state["actor"][name]), name
     for name, value in loss.state_dict().items():  # critics, their targets and the entropy coefficient
         assert torch.equal(value, state["loss"][name]), name
-    # pretraining goes on from it with init_from= (another pool or car): with the buffer's warm-up never reached,
-    # no update moves the networks, so they are the checkpoint's
-    pretrain(f"init_from={exported}", "pretrain.env_steps=400", "sac.warmup_frames=10000", f"hydra.run.dir={tmp_path / 'more'}")
+    # pretraining goes on from it with init_from= (another pool or car); collecting only (pretrain.utd=0: how the
+    # prior data of a shipped checkpoint is made), no update moves the networks, so they are the checkpoint's
+    pretrain(f"init_from={exported}", "pretrain.env_steps=400", "pretrain.utd=0", f"hydra.run.dir={tmp_path / 'more'}")
     more = torch.load(tmp_path / "more" / "learner" / "checkpoint.pt", weights_only=False)
     assert more["counters"]["updates"] == 0 and torch.equal(more["log_alpha"], state["log_alpha"])
     assert all(torch.equal(v, state["actor"][k]) for k, v in more["actor"].items())
@@ -215,7 +219,8 @@ def test_a_tiny_pretraining_run_resumes_exports_and_loads_into_an_on_board_learn
     assert json.loads((tmp_path / "eval" / "summary.json").read_text())["n_laps"] >= 1
 
 
-@pytest.mark.parametrize("shipped", sorted(p.name for p in (ROOT / "pretrained").glob("*.pt")))
+@pytest.mark.parametrize("shipped", sorted(p.name for p in (ROOT / "pretrained").glob("*.pt")
+                                            if not p.name.endswith(".prior.pt")))
 def test_a_shipped_checkpoint_loads_as_init_from_on_a_fresh_clone_and_its_provenance_rebuilds_its_pool(shipped):
     """pretrained/*.pt: what ``pipeline.train init_from=pretrained/<it>`` loads (the default networks fit), and a
     provenance whose config rebuilds the very circuits it names (so ``pipeline.coverage`` reports its real pool)."""

@@ -35,6 +35,20 @@ class AlgoConfig:
 
 
 @dataclass(frozen=True)
+class PriorConfig:
+    """Prior data mixed into the first updates' batches (``conf/train.yaml``, ``prior:``)."""
+
+    data: str                   # a prior-data file (pipeline.pretrain writes <export without .pt>.prior.pt)
+    fraction: float             # share of each batch drawn from it at the first update ...
+    updates: int                # ... falling linearly to none at this update
+
+    @classmethod
+    def from_mapping(cls, node: Mapping[str, Any] | None) -> "PriorConfig | None":
+        """None without ``data`` (a config from before the key, or ``prior.data=null``)."""
+        return None if not node or node.get("data") is None else from_mapping(cls, node, "prior")
+
+
+@dataclass(frozen=True)
 class LearnerConfig:
     """The learner's view of a run: ``sac``, ``algo`` and a few run-level keys, plus plumbing constants."""
 
@@ -46,6 +60,7 @@ class LearnerConfig:
     checkpoint_every_s: float     # of driving time (sim seconds), see train_loop
     rl_rate_hz: float = 10.0      # env steps per second of driving: converts env steps to driving time
     act_dim: int = 2
+    prior: PriorConfig | None = None
     # process plumbing: not part of the method, no run needs to change them
     trainer_max_lead: float = 32.0      # updates the trainer may run ahead of utd * env steps
     publish_every_updates: int = 8      # trainer -> SharedWeights
@@ -58,11 +73,12 @@ class LearnerConfig:
     @classmethod
     def from_run_config(cls, cfg: Mapping[str, Any], obs_dim: int, **plumbing) -> "LearnerConfig":
         """From a plain train config (``sac``, ``algo``, ``rl.rl_rate_hz``, ``realtime``, ``seed``,
-        ``checkpoint_every_min``); ``plumbing`` overrides the constants (tests, benchmarks)."""
+        ``checkpoint_every_min``, ``prior``); ``plumbing`` overrides the constants (tests, benchmarks)."""
         return cls(sac=SACConfig.from_mapping(cfg["sac"]), algo=AlgoConfig.from_mapping(cfg["algo"]), obs_dim=obs_dim,
                    realtime=bool(cfg["realtime"]), seed=int(cfg["seed"]),
                    checkpoint_every_s=60.0 * float(cfg["checkpoint_every_min"]),
-                   rl_rate_hz=float(cfg["rl"]["rl_rate_hz"]), **plumbing)
+                   rl_rate_hz=float(cfg["rl"]["rl_rate_hz"]), prior=PriorConfig.from_mapping(cfg.get("prior")),
+                   **plumbing)
 
     def replace(self, **changes) -> "LearnerConfig":
         """A copy with some fields changed; ``sac``/``algo`` take dicts of their own fields."""

@@ -5,9 +5,10 @@ another domain (``rl_env.domains``).
 The learner runs in this process, like TorchRL's ``sota-implementations/sac``: after each worker's
 batch it writes the batch into the buffer (each worker through its own write chain: HDRA and n-step,
 ``collectors.buffer.StreamWriter``), makes the updates that keep ``pretrain.utd`` updates per env step,
-and publishes the weights to the workers. Every ``checkpoint_every_steps`` (and at the end, or on
+and publishes the weights to the workers (``pretrain.utd=0``: collect only). Every ``checkpoint_every_steps`` (and at the end, or on
 Ctrl-C) it writes the trainer checkpoint in the on-board format (``learner/checkpoint.pt``: what
-``pipeline.train init_from=`` and ``pipeline.evaluate policy=`` load) and ``provenance.json``. A resumed
+``pipeline.train init_from=`` and ``pipeline.evaluate policy=`` load) and ``provenance.json``; an export writes a
+uniform sample of the buffer beside the checkpoint (``<export>.prior.pt``: an on-board run's ``prior.data``). A resumed
 run maps its buffer in place and goes on from the checkpoint, with new domains (the workers' seeds
 move on with the env steps)."""
 from __future__ import annotations
@@ -24,7 +25,8 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from collectors.buffer import StreamWriter, buffer_ready, make_replay_buffer, make_write_transforms, recover_buffer
+from collectors.buffer import (StreamWriter, buffer_ready, make_replay_buffer, make_write_transforms, recover_buffer,
+                               save_prior)
 from collectors.parallel import close_parallel_collector, make_parallel_collector
 from collectors.transforms import HDRA
 from envs.tracks import BUILTIN_TRACKS
@@ -87,6 +89,11 @@ def export(path: Path, checkpoint: Path, record: dict) -> None:
     path.with_suffix(".provenance.json").write_text(json.dumps(record, indent=1, default=str))
 
 
+def prior_path(export_path: Path) -> Path:
+    """The prior-data file beside an exported checkpoint (``prior.data`` of an on-board run)."""
+    return export_path.with_suffix(".prior.pt")
+
+
 def pretrain(cfg: dict, run_dir: Path, resume: bool = False) -> dict:
     """Pretrain until ``pretrain.env_steps`` env steps or ``pretrain.max_wall_min`` of wall time (in all, over
     resumes); returns the provenance record."""
@@ -125,7 +132,7 @@ def pretrain(cfg: dict, run_dir: Path, resume: bool = False) -> dict:
     collector = make_parallel_collector(env_kwargs, actor, p["frames_per_batch"], batches * p["frames_per_batch"],
                                         init_random_frames=0 if acts_from_start else warmup, ray=p["ray"])
     kind = type(collector).__name__
-    sample = make_sampler(rb, lcfg)
+    sample = make_sampler(rb, lcfg, counters.updates)
     metrics = MetricsCSV(learner_dir / "train_metrics.csv")
     wall_before = json.loads((run_dir / PROVENANCE).read_text())["wall_s"] if resume else 0.0
     t0 = time.monotonic()
@@ -186,4 +193,7 @@ def pretrain(cfg: dict, run_dir: Path, resume: bool = False) -> dict:
     final = record()
     if p["export"]:
         export(Path(p["export"]), ckpt, final)
+        if p["export_prior"]:
+            rows = save_prior(rb, prior_path(Path(p["export"])), p["export_prior"], final, seed=cfg["seed"])
+            log.info("prior data: %d of the buffer's %d transitions in %s", rows, len(rb), prior_path(Path(p["export"])))
     return final

@@ -19,7 +19,7 @@ import torch
 import torch.multiprocessing as mp
 from tensordict import TensorDict
 
-from collectors.buffer import UniformBatchSampler, buffer_ready
+from collectors.buffer import PriorMixSampler, UniformBatchSampler, buffer_ready, load_prior
 from collectors.run_lock import RunDirLock
 from collectors.shared_state import SharedCounters, SharedWeights
 from losses import make_sac
@@ -54,11 +54,16 @@ class MetricsCSV:
         self._f.close()
 
 
-def make_sampler(rb, cfg: LearnerConfig) -> Callable[[], Any]:
-    """Batch source of the update: raw tensors for the fused update, TensorDicts for SACLoss."""
+def make_sampler(rb, cfg: LearnerConfig, updates_done: int = 0) -> Callable[[], Any]:
+    """Batch source of the update: raw tensors for the fused update, TensorDicts for SACLoss; with ``cfg.prior``,
+    its share of each batch from the prior data (``updates_done``: where a resumed run is in its schedule)."""
     if cfg.sac.update == "torchrl":
         return rb.sample
-    return UniformBatchSampler(rb, cfg.sac.batch_size)
+    sample = UniformBatchSampler(rb, cfg.sac.batch_size)
+    if cfg.prior is None:
+        return sample
+    return PriorMixSampler(sample, load_prior(cfg.prior.data, cfg.obs_dim), cfg.prior.fraction, cfg.prior.updates,
+                           done=updates_done)
 
 
 class RateLimit:
@@ -104,7 +109,7 @@ def train_loop(rb, counters: SharedCounters, weights: SharedWeights, cfg: Learne
         counters.trainer_beat()
         time.sleep(0.01)
     counters.mark_train_start()
-    sample = make_sampler(rb, cfg)
+    sample = make_sampler(rb, cfg, counters.updates)
     rate = RateLimit(cfg.algo.update_rate_hz if cfg.realtime else None)
     # checkpoints every checkpoint_every_s of driving: env steps at the RL rate
     ckpt_every_steps = max(1, round(cfg.checkpoint_every_s * cfg.rl_rate_hz))

@@ -152,6 +152,25 @@ def check_init_from(cfg: Mapping) -> None:
     check_networks(Path(path), LearnerConfig.from_run_config(cfg, obs_dim=rl_config(cfg).obs_size).to_dict())
 
 
+def check_prior(cfg: Mapping) -> None:
+    """``prior``: no data, or a prior-data file whose observations fit this run, a share in [0, 1], an update count."""
+    number(cfg, "prior.fraction", lambda v: 0 <= v <= 1, "in [0, 1] (share of each batch from prior.data)")
+    number(cfg, "prior.updates", lambda v: v >= 0, ">= 0 (the update at which the share has fallen to none)",
+           integer=True)
+    path = get(cfg, "prior.data")
+    if path is None:
+        return
+    if not isinstance(path, str) or not Path(path).is_file():
+        raise bad("prior.data", path, "must be null or a prior-data file of pipeline.pretrain (<export without .pt>"
+                                      ".prior.pt, e.g. pretrained/map_turbo_mixed.prior.pt)")
+    if get(cfg, "sac.update") != "fast_bf16":
+        raise bad("prior.data", path, "works with sac.update=fast_bf16 (the batches of sac.update=torchrl are "
+                                      "TorchRL's own samples)")
+    from collectors.buffer import load_prior  # torchrl: imported only for a run that names prior data
+
+    load_prior(path, rl_config(cfg).obs_size)
+
+
 def check_rl(cfg: Mapping) -> None:
     for key, rule in (("rl_rate_hz", "env steps per second of driving"), ("control_rate_hz", "controller ticks per second"),
                       ("horizon", "m of raceline in the observation"), ("e2e_alpha_step", "speed curriculum step"),
@@ -263,6 +282,7 @@ def validate_train_config(cfg: dict) -> None:
     check_algo(cfg)
     check_deploy(cfg)
     check_init_from(cfg)
+    check_prior(cfg)
     check_world(cfg)
 
 
@@ -271,7 +291,10 @@ def check_pretrain(cfg: Mapping) -> None:
     for key, rule in (("env_steps", "env steps in all"), ("workers", "collector processes"),
                       ("frames_per_batch", "frames per worker batch"), ("checkpoint_every_steps", "env steps")):
         number(cfg, f"pretrain.{key}", lambda v: v >= 1, f">= 1 ({rule})", integer=True)
-    number(cfg, "pretrain.utd", lambda v: v > 0, "> 0 (updates per env step)")
+    number(cfg, "pretrain.utd", lambda v: v >= 0, ">= 0 (updates per env step; 0: collect only, e.g. the prior data "
+                                                   "of a checkpoint: pretrain.export_prior with init_from)")
+    number(cfg, "pretrain.export_prior", lambda v: v >= 0, ">= 0 (transitions in the prior-data file; 0: none)",
+           integer=True)
     number(cfg, "pretrain.max_wall_min", lambda v: v > 0, "> 0 (minutes of wall time) or null", optional=True)
     number(cfg, "pretrain.episode_s", lambda v: v > 0, "> 0 (s of driving per episode)")
     number(cfg, "pretrain.tracks.generated", lambda v: v >= 0, ">= 0 (generated circuits)", integer=True)
