@@ -8,8 +8,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from collectors.buffer import (TRAIN_KEYS, PriorError, PriorMixSampler, UniformBatchSampler, load_prior,
-                               make_replay_buffer, save_prior)
+from collectors.buffer import TRAIN_KEYS, PriorError, PriorMixSampler, UniformBatchSampler, load_prior, make_replay_buffer, save_prior
 from pipeline.learner.config import PriorConfig
 from pipeline.learner.trainer import make_sampler
 from pipeline.runs.runner import learner_config

@@ -25,8 +25,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from collectors.buffer import (StreamWriter, buffer_ready, make_replay_buffer, make_write_transforms, recover_buffer,
-                               save_prior)
+from collectors.buffer import StreamWriter, buffer_ready, make_replay_buffer, make_write_transforms, recover_buffer, save_prior
 from collectors.parallel import close_parallel_collector, make_parallel_collector
 from collectors.transforms import HDRA
 from envs.tracks import BUILTIN_TRACKS
