@@ -17,9 +17,10 @@ transfer_track: null   # a built-in track (conf/track/): after the first battery
 references: []         # reference controllers (conf/controller/) deployed with the protocol next to the base controller, e.g. [mpc]
 init_from: null        # a trainer checkpoint (a run's learner/checkpoint.pt, or a pretrained one) whose actor, critics,
                        # targets and entropy coefficient a fresh run starts from; its optimizer and replay buffer start empty
-prior:                 # transitions of a pretraining mixed into the first updates' batches, e.g. with init_from: without
-  data: null           # them the first updates, from a near-empty buffer, unlearn part of the loaded policy (docs/generalist.md).
-                       # A file of pipeline.pretrain (<export without .pt>.prior.pt), e.g. pretrained/map_turbo_mixed.prior.pt
+prior:                 # transitions of a pretraining mixed into the first updates' batches (with init_from: the first
+  data: null           # updates, from a near-empty buffer, keep the loaded policy's experience). A file of pipeline.pretrain
+                       # (<pretrain.export without .pt>.prior.pt). Off by default: measured slower in the first 10 min of
+                       # driving than without it (docs/generalist.md, "Prior data")
   fraction: 0.5        # share of each batch drawn from it at the first update (RLPD's symmetric sampling) ...
   updates: 9600        # ... falling linearly to none at this update (9600: the first 5 min of driving at algo.utd 3.2)
 resume: null           # a run directory to continue for `batteries` more (counters, buffer, curricula, networks, optimizers)

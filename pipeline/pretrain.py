@@ -6,7 +6,7 @@
     python -m pipeline.pretrain resume=pretrained/runs/<run dir> [pretrain.env_steps=...]   # go on
     python -m pipeline.pretrain init_from=pretrained/map_turbo.pt tires=<yours> pretrain.max_wall_min=20   # from a checkpoint
     python -m pipeline.train init_from=<run dir>/learner/checkpoint.pt    # fine-tune on board from it
-    python -m pipeline.train init_from=pretrained/map_turbo_mixed.pt prior.data=pretrained/map_turbo_mixed.prior.pt
+    python -m pipeline.train init_from=pretrained/my_car.pt prior.data=pretrained/my_car.prior.pt   # with its prior data
     python -m pipeline.evaluate policy=<run dir> track=y_track            # deploy it zero-shot
 
 ``conf/pretrain.yaml`` composes ``conf/train.yaml`` (the nominal car, tires, base controller, rl, sac,

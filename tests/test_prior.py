@@ -12,11 +12,8 @@ from collectors.buffer import TRAIN_KEYS, PriorError, PriorMixSampler, UniformBa
 from pipeline.learner.config import PriorConfig
 from pipeline.learner.trainer import make_sampler
 from pipeline.runs.runner import learner_config
-from pipeline.runs.validate import check_prior
+from pipeline.runs.validate import check_prior, validate_train_config
 from rl_env.factory import default_config, rl_config
-
-ROOT = Path(__file__).resolve().parents[1]
-
 
 def transitions(n: int, value: float, dim: int = 4) -> TensorDict:
     """``n`` written transitions whose observations all hold ``value`` (prior and on-board rows told apart)."""
@@ -71,17 +68,32 @@ def load_prior_of(tmp_path: Path, value: float) -> list[torch.Tensor]:
     return load_prior(tmp_path / "p.prior.pt", obs_dim=4)
 
 
-def test_an_on_board_run_mixes_the_shipped_prior_data_into_its_batches_from_its_own_update_count(tmp_path):
-    """``prior.data=pretrained/map_turbo_mixed.prior.pt``: it fits the default run (what pipeline.train checks), the
-    trainer's sampler draws from it at the share of the run's update count, and without it the batches are the buffer's."""
-    shipped = ROOT / "pretrained" / "map_turbo_mixed.prior.pt"
-    cfg = default_config([f"prior.data={shipped}"])
+@pytest.fixture
+def board_prior(tmp_path) -> Path:
+    """A prior-data file whose observations fit the default run (its rows: observations of -5)."""
+    path = tmp_path / "board.prior.pt"
+    save_prior(buffer_of(tmp_path / "pre", 300, -5.0, dim=rl_config(default_config()).obs_size), path, 300, {})
+    return path
+
+
+def test_an_on_board_run_mixes_prior_data_into_its_batches_from_its_own_update_count(tmp_path, board_prior):
+    """``prior.data=<file>``: it fits the default run (what pipeline.train checks), the trainer's sampler draws from
+    it at the share of the run's update count, and without it the batches are the buffer's."""
+    cfg = default_config([f"prior.data={board_prior}"])
     check_prior(cfg)
     lcfg = learner_config(cfg)
-    assert lcfg.prior == PriorConfig(data=str(shipped), fraction=0.5, updates=9600)  # conf/train.yaml's
-    obs_dim = rl_config(cfg).obs_size
-    rb = buffer_of(tmp_path / "board", 300, 1e3, dim=obs_dim)  # on-board rows: observations of 1000
-    fresh, resumed = make_sampler(rb, lcfg.replace(sac={"batch_size": 256})), make_sampler(
-        rb, lcfg.replace(sac={"batch_size": 256}), updates_done=4800)
-    assert (fresh()[0] != 1e3).all(-1).sum() == 128 and (resumed()[0] != 1e3).all(-1).sum() == 64
+    assert lcfg.prior == PriorConfig(data=str(board_prior), fraction=0.5, updates=9600)  # conf/train.yaml's
+    rb = buffer_of(tmp_path / "board", 300, 1e3, dim=rl_config(cfg).obs_size)  # on-board rows: observations of 1000
+    fresh, resumed = make_sampler(rb, lcfg), make_sampler(rb, lcfg, updates_done=4800)
+    assert (fresh()[0] == -5.0).all(-1).sum() == 128 and (resumed()[0] == -5.0).all(-1).sum() == 64  # of 256
     assert isinstance(make_sampler(rb, learner_config(default_config())), UniformBatchSampler)
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["rl.n_points=5"], "observations of 129 values, this run's have"),
+    (["sac.update=torchrl"], "works with sac.update=fast_bf16"),
+])
+def test_prior_data_that_does_not_fit_the_run_is_one_line(board_prior, overrides, message):
+    with pytest.raises(ValueError) as e:
+        validate_train_config(default_config([f"prior.data={board_prior}", *overrides]))
+    assert message in str(e.value) and "\n" not in str(e.value) and f"prior.data={board_prior}" in str(e.value)

@@ -161,14 +161,17 @@ def check_prior(cfg: Mapping) -> None:
     if path is None:
         return
     if not isinstance(path, str) or not Path(path).is_file():
-        raise bad("prior.data", path, "must be null or a prior-data file of pipeline.pretrain (<export without .pt>"
-                                      ".prior.pt, e.g. pretrained/map_turbo_mixed.prior.pt)")
+        raise bad("prior.data", path, "must be null or a prior-data file of pipeline.pretrain (<pretrain.export "
+                                      "without .pt>.prior.pt)")
     if get(cfg, "sac.update") != "fast_bf16":
         raise bad("prior.data", path, "works with sac.update=fast_bf16 (the batches of sac.update=torchrl are "
                                       "TorchRL's own samples)")
-    from collectors.buffer import load_prior  # torchrl: imported only for a run that names prior data
+    from collectors.buffer import PriorError, load_prior  # torchrl: imported only for a run that names prior data
 
-    load_prior(path, rl_config(cfg).obs_size)
+    try:
+        load_prior(path, rl_config(cfg).obs_size)
+    except PriorError as e:
+        raise bad("prior.data", path, str(e).removeprefix(f"{path}: ")) from None
 
 
 def check_rl(cfg: Mapping) -> None:
