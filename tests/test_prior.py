@@ -15,6 +15,7 @@ from pipeline.runs.runner import learner_config
 from pipeline.runs.validate import check_prior, validate_train_config
 from rl_env.factory import default_config, rl_config
 
+
 def transitions(n: int, value: float, dim: int = 4) -> TensorDict:
     """``n`` written transitions whose observations all hold ``value`` (prior and on-board rows told apart)."""
     obs = torch.full((n, dim), value)
