@@ -294,6 +294,11 @@ def recover_buffer(rb: ReplayBuffer, scratch_dir: Path | str) -> tuple[int, int]
 PRIOR_HALF = ("observation", ("next", "observation"))  # stored in float16: half the file, 3 digits of metres and m/s
 
 
+def _prior_name(key: str | tuple[str, ...]) -> str:
+    """A :data:`TRAIN_KEYS` key as the file's flat name (``next/reward``)."""
+    return key if isinstance(key, str) else "/".join(key)
+
+
 def save_prior(rb: ReplayBuffer, path: Path | str, rows: int, provenance: dict, seed: int = 0) -> int:
     """Write a uniform sample of ``rows`` of the buffer's transitions (all if it holds fewer) as ``path``: the
     tensors :class:`PriorMixSampler` draws (:data:`TRAIN_KEYS`) and the ``provenance`` of the run they are from."""
@@ -305,7 +310,7 @@ def save_prior(rb: ReplayBuffer, path: Path | str, rows: int, provenance: dict, 
     for key in TRAIN_KEYS:
         t = st.get(key, None)
         t = torch.ones(len(idx), dtype=torch.int64) if t is None else t[idx].clone()  # 1-step data: k = 1
-        data["/".join((key,) if isinstance(key, str) else key)] = t.half() if key in PRIOR_HALF else t
+        data[_prior_name(key)] = t.half() if key in PRIOR_HALF else t
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     torch.save({"transitions": data, "provenance": provenance}, path)
     return len(idx)
@@ -319,7 +324,7 @@ def load_prior(path: Path | str, obs_dim: int) -> list[torch.Tensor]:
     """The tensors of :data:`TRAIN_KEYS` of a :func:`save_prior` file, in float32 where the buffer has it."""
     try:
         data = torch.load(path, weights_only=True)["transitions"]
-        tensors = [data["/".join((k,) if isinstance(k, str) else k)] for k in TRAIN_KEYS]
+        tensors = [data[_prior_name(k)] for k in TRAIN_KEYS]
     except (OSError, RuntimeError, KeyError, TypeError, EOFError, pickle.UnpicklingError) as e:
         first = (str(e).splitlines() or [""])[0][:120]
         raise PriorError(f"{path}: not a prior-data file of pipeline.pretrain ({type(e).__name__}: {first})") from None
@@ -334,9 +339,9 @@ class PriorMixSampler:
     ``updates``; ``done``: the updates the run has made already (a resumed run goes on with the schedule)."""
 
     def __init__(self, online: UniformBatchSampler, prior: list[torch.Tensor], fraction: float, updates: int,
-                 done: int = 0, generator: torch.Generator | None = None):
+                 done: int = 0):
         self.online, self.prior, self.fraction, self.updates = online, prior, float(fraction), int(updates)
-        self.done, self.generator = int(done), generator
+        self.done = int(done)
 
     def prior_rows(self) -> int:
         """Rows of the next batch drawn from the prior data."""
@@ -349,5 +354,5 @@ class PriorMixSampler:
         batch = self.online()
         if k == 0:
             return batch
-        idx = torch.randint(len(self.prior[0]), (k,), generator=self.generator)
+        idx = torch.randint(len(self.prior[0]), (k,))
         return [torch.cat([p[idx], b[k:]]) for p, b in zip(self.prior, batch)]

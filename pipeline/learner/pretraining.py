@@ -193,6 +193,7 @@ def pretrain(cfg: dict, run_dir: Path, resume: bool = False) -> dict:
     if p["export"]:
         export(Path(p["export"]), ckpt, final)
         if p["export_prior"]:
-            rows = save_prior(rb, prior_path(Path(p["export"])), p["export_prior"], final, seed=cfg["seed"])
-            log.info("prior data: %d of the buffer's %d transitions in %s", rows, len(rb), prior_path(Path(p["export"])))
+            prior = prior_path(Path(p["export"]))
+            rows = save_prior(rb, prior, p["export_prior"], final, seed=cfg["seed"])
+            log.info("prior data: %d of the buffer's %d transitions in %s", rows, len(rb), prior)
     return final
